@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import socket
 import subprocess
@@ -18,7 +19,9 @@ def free_port() -> int:
 class Broker:
     """Start, stop and restart a mosquitto process; the port stays the same across restarts."""
 
-    def __init__(self, workdir: Path, users: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, workdir: Path, users: dict[str, str] | None = None, persistent: bool = False
+    ) -> None:
         exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
         if not Path(exe).exists():
             raise RuntimeError("mosquitto is not installed (apt-get install mosquitto)")
@@ -26,7 +29,17 @@ class Broker:
         self.port = free_port()
         self.workdir = workdir
         self.proc: subprocess.Popen[bytes] | None = None
-        lines = [f"listener {self.port} 127.0.0.1", "persistence false"]
+        lines = [f"listener {self.port} 127.0.0.1"]
+        if os.geteuid() == 0:  # keep root, so that it can write its files in our temp dirs
+            lines.append("user root")
+        if persistent:  # sessions and queued messages survive a restart
+            lines += [
+                "persistence true",
+                f"persistence_location {workdir}/",
+                "queue_qos0_messages true",
+            ]
+        else:
+            lines.append("persistence false")
         if users:
             pwfile = workdir / "passwords"
             pwfile.write_text("")

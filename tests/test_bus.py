@@ -1,0 +1,250 @@
+"""The MQTT bus against a real mosquitto broker."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from collections.abc import AsyncIterator
+from pathlib import Path
+from typing import Any
+
+import aiomqtt
+import numpy as np
+import pytest
+
+from gcs.bus import Bus
+from gcs.config import MqttConfig
+from gcs.remote import Command, Reply, accepted, refused
+from gcs.types import Event
+from tests.support.broker import Broker
+
+
+class Recorder:
+    """A command handler that accepts everything but 'remove' of unknown UAVs."""
+
+    def __init__(self) -> None:
+        self.seen: list[Command] = []
+
+    async def handle_command(self, cmd: Command) -> Reply:
+        self.seen.append(cmd)
+        if cmd.cmd == "remove" and cmd.args["uav"] != "cf1":
+            return refused(cmd, f"unknown UAV {cmd.args['uav']!r}")
+        if cmd.cmd == "add":
+            raise RuntimeError("handler bug")
+        return accepted(cmd)
+
+
+class Watcher:
+    """A subscriber collecting JSON messages per topic."""
+
+    def __init__(self, client: aiomqtt.Client) -> None:
+        self.client = client
+        self.messages: list[tuple[str, Any]] = []
+        self._new = asyncio.Condition()
+
+    async def pump(self) -> None:
+        async for msg in self.client.messages:
+            payload = msg.payload if isinstance(msg.payload, bytes) else b""
+            async with self._new:
+                self.messages.append((str(msg.topic), json.loads(payload)))
+                self._new.notify_all()
+
+    async def wait_for(self, predicate: Any, timeout: float = 10.0) -> list[tuple[str, Any]]:
+        async def check() -> list[tuple[str, Any]]:
+            async with self._new:
+                while True:
+                    hits = [m for m in self.messages if predicate(m)]
+                    if hits:
+                        return hits
+                    await self._new.wait()
+
+        return await asyncio.wait_for(check(), timeout)
+
+    def on(self, topic: str) -> list[Any]:
+        return [doc for t, doc in self.messages if t == topic]
+
+
+@contextlib.asynccontextmanager
+async def watching(broker: Broker, *topics: str) -> AsyncIterator[Watcher]:
+    async with aiomqtt.Client("127.0.0.1", broker.port) as client:
+        for topic in topics:
+            await client.subscribe(topic, qos=1)
+        watcher = Watcher(client)
+        task = asyncio.create_task(watcher.pump())
+        try:
+            yield watcher
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+                await task
+
+
+@contextlib.asynccontextmanager
+async def running(bus: Bus) -> AsyncIterator[Bus]:
+    task = asyncio.create_task(bus.run())
+    try:
+        await asyncio.wait_for(bus.connected.wait(), 10)
+        yield bus
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def make_bus(broker: Broker, station: str, **kw: Any) -> tuple[Bus, Recorder]:
+    handler = Recorder()
+    cfg = MqttConfig(host="127.0.0.1", port=broker.port, state_rate=10.0, keepalive=2, **kw)
+    return Bus(cfg, station, handler, client_id=f"test-{station}"), handler
+
+
+def state_arrays(n: int, t: float) -> dict[str, Any]:
+    pos = np.column_stack([np.arange(n, dtype=float), np.full(n, t), np.ones(n)])
+    return dict(
+        ids=[f"u{i}" for i in range(n)],
+        pos=pos,
+        vel=np.zeros((n, 3)),
+        battery=np.full(n, 0.9),
+        status=["flying"] * n,
+        active=np.ones(n, bool),
+    )
+
+
+async def test_state_is_published_per_uav_and_rate_limited(broker: Broker) -> None:
+    bus, _ = make_bus(broker, "s1")
+    async with watching(broker, "gcs/s1/uav/+/state") as w, running(bus):
+        for tick in range(50):  # 1 s of ticks at 50 Hz -> 10 state samples at 10 Hz
+            t = tick * 0.02
+            bus.publish_state(t, **state_arrays(3, t))
+            await asyncio.sleep(0.005)
+        await w.wait_for(lambda m: m[0].endswith("u2/state") and m[1]["t"] >= 0.9)
+    docs = w.on("gcs/s1/uav/u1/state")
+    assert 8 <= len(docs) <= 11
+    last = docs[-1]
+    assert last["id"] == "u1" and last["pos"][0] == 1.0 and last["status"] == "flying"
+    assert set(last) == {"t", "id", "pos", "vel", "battery", "status", "active"}
+    assert [d["t"] for d in docs] == sorted(d["t"] for d in docs)
+
+
+async def test_events_survive_a_broker_outage(tmp_path: Path) -> None:
+    broker = Broker(tmp_path, persistent=True)
+    broker.start()
+    try:
+        # a watcher with a persistent session: the broker queues QoS 1 messages for it
+        async with aiomqtt.Client(
+            "127.0.0.1", broker.port, identifier="w", clean_session=False
+        ) as c:
+            await c.subscribe("gcs/s2/events", qos=1)
+            await c.subscribe("gcs/s2/uav/+/state", qos=1)
+        bus, _ = make_bus(broker, "s2")
+        async with running(bus):
+            broker.stop()
+            for k in range(5):
+                bus.publish_event(Event(t=float(k), kind="separation", uav="u1", detail={"d": 0.2}))
+                bus.publish_state(float(k), **state_arrays(2, float(k)))
+            await asyncio.sleep(0.3)
+            broker.start()
+            await asyncio.wait_for(bus.connected.wait(), 15)
+            bus.publish_event(Event(t=9.0, kind="phase_start", detail={"phase": "hold"}))
+            async with aiomqtt.Client(
+                "127.0.0.1", broker.port, identifier="w", clean_session=False
+            ) as client:
+                w = Watcher(client)
+                task = asyncio.create_task(w.pump())
+                await w.wait_for(lambda m: m[1].get("kind") == "phase_start")
+                await w.wait_for(lambda m: m[0].endswith("u1/state"))
+                task.cancel()
+        times = [doc["t"] for doc in w.on("gcs/s2/events")]
+        assert times == [0.0, 1.0, 2.0, 3.0, 4.0, 9.0]  # every event, in order, after the outage
+        assert bus.stats.disconnects >= 1 and bus.stats.connects >= 2
+        # stale telemetry is dropped instead of replayed: only the newest sample is sent
+        assert [d["t"] for d in w.on("gcs/s2/uav/u1/state")] == [4.0]
+        assert bus.stats.states_dropped == 8
+    finally:
+        broker.stop()
+
+
+async def test_commands_get_replies_and_refusals(broker: Broker) -> None:
+    bus, handler = make_bus(broker, "s3", command_token="sesame")
+    async with watching(broker, "gcs/s3/reply/#") as w, running(bus):
+        pub = w.client
+        sends: list[bytes] = [
+            b"{not json",
+            json.dumps({"id": "a", "cmd": "fly-to-moon", "token": "sesame"}).encode(),
+            json.dumps({"id": "b", "cmd": "land"}).encode(),  # no token
+            json.dumps({"id": "c", "cmd": "land", "token": "wrong"}).encode(),
+            json.dumps({"id": "d", "cmd": "land", "token": "sesame"}).encode(),
+            json.dumps({"id": "e", "cmd": "remove", "uav": "zz", "token": "sesame"}).encode(),
+            json.dumps({"id": "f", "cmd": "add", "uav": "cf1", "token": "sesame"}).encode(),
+            json.dumps({"id": "g", "cmd": "start", "token": "sesame"}).encode(),
+            json.dumps(
+                {"id": "h", "cmd": "status", "token": "sesame", "reply_to": "gcs/s3/reply/me"}
+            ).encode(),
+        ]
+        for payload in sends:
+            await pub.publish("gcs/s3/cmd", payload, qos=1)
+        await w.wait_for(lambda m: m[1].get("id") == "h")
+    replies = {doc["id"]: (topic, doc) for topic, doc in w.messages}
+    null_topic, null_reply = replies[None]
+    assert not null_reply["ok"] and "not valid JSON" in null_reply["reason"]
+    assert "unknown command" in replies["a"][1]["reason"]
+    assert "unauthorised" in replies["b"][1]["reason"]
+    assert "unauthorised" in replies["c"][1]["reason"]
+    assert replies["d"][1]["ok"] is True
+    assert replies["e"][1] == {
+        "id": "e",
+        "cmd": "remove",
+        "ok": False,
+        "reason": "unknown UAV 'zz'",
+    }
+    assert "internal error" in replies["f"][1]["reason"]
+    assert "exactly one of" in replies["g"][1]["reason"]
+    assert replies["h"][0] == "gcs/s3/reply/me" and replies["h"][1]["ok"]
+    assert [c.id for c in handler.seen] == ["d", "e", "f", "h"]  # refusals never reach it
+    assert bus.stats.commands == 9 and bus.stats.refused == 7
+
+
+async def test_status_is_retained_and_goes_offline_on_shutdown(broker: Broker) -> None:
+    bus, _ = make_bus(broker, "s4")
+    async with running(bus):
+        bus.set_status(mission="navigation", uavs=3)
+        await asyncio.sleep(0.2)
+        async with watching(broker, "gcs/s4/status") as w:  # subscribes after: retained
+            hits = await w.wait_for(lambda m: m[1].get("mission") == "navigation")
+            assert hits[0][1]["state"] == "online"
+    async with watching(broker, "gcs/s4/status") as w:
+        hits = await w.wait_for(lambda m: True)
+        assert hits[-1][1]["state"] == "offline"
+
+
+async def test_credentials_are_passed_to_the_broker(tmp_path: Path) -> None:
+    secured = Broker(tmp_path, users={"station": "s3cret"})
+    secured.start()
+    try:
+        good, _ = make_bus(secured, "s5", username="station", password="s3cret")
+        async with running(good):
+            assert good.stats.connects == 1
+        bad, _ = make_bus(secured, "s6", username="station", password="nope")
+        task = asyncio.create_task(bad.run())
+        for _ in range(100):
+            if bad.stats.disconnects >= 2:
+                break
+            await asyncio.sleep(0.1)
+        assert not bad.connected.is_set() and bad.stats.disconnects >= 2
+        assert bad.stats.connects == 0
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+    finally:
+        secured.stop()
+
+
+@pytest.mark.parametrize("payload", [b"", b"[]", b"\xff\xfe", b'{"id": 5, "cmd": "land"}'])
+async def test_malformed_payloads_never_stop_the_bus(broker: Broker, payload: bytes) -> None:
+    bus, handler = make_bus(broker, "s7")
+    async with watching(broker, "gcs/s7/reply") as w, running(bus):
+        await w.client.publish("gcs/s7/cmd", payload, qos=1)
+        await w.client.publish("gcs/s7/cmd", b'{"id": "ok", "cmd": "abort"}', qos=1)
+        await w.wait_for(lambda m: m[1].get("id") == "ok")
+    assert [doc["ok"] for _, doc in w.messages] == [False, True]
+    assert [c.id for c in handler.seen] == ["ok"]
