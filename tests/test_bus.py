@@ -185,7 +185,7 @@ async def test_commands_get_replies_and_refusals(broker: Broker) -> None:
             await pub.publish("gcs/s3/cmd", payload, qos=1)
         await w.wait_for(lambda m: m[1].get("id") == "h")
     replies = {doc["id"]: (topic, doc) for topic, doc in w.messages}
-    null_topic, null_reply = replies[None]
+    null_reply = replies[None][1]
     assert not null_reply["ok"] and "not valid JSON" in null_reply["reason"]
     assert "unknown command" in replies["a"][1]["reason"]
     assert "unauthorised" in replies["b"][1]["reason"]
