@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from gcs.links.registry import scheme_of
+from gcs.links.registry import check_uri
 
 
 class ConfigError(ValueError):
@@ -122,7 +122,7 @@ def _fleet(raw: Any, index: int) -> FleetConfig:
         raise ConfigError(f"{where}.uri is missing: every fleet needs a link URI")
     uri = _string(table["uri"], f"{where}.uri")
     try:
-        scheme_of(uri)
+        check_uri(uri)
     except ValueError as exc:
         raise ConfigError(f"{where}.uri: {exc}") from None
     ids = table.get("ids", [])

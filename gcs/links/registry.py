@@ -34,13 +34,17 @@ def scheme_of(uri: str) -> str:
     return head.lower()
 
 
-def link_class(uri: str) -> type[Link]:
+def check_uri(uri: str) -> str:
+    """The URI's scheme, if an adapter serves it; else ValueError (imports no adapter)."""
     scheme = scheme_of(uri)
-    target = _ADAPTERS.get(scheme)
-    if target is None:
-        raise ValueError(
-            f"unknown link scheme {scheme!r} in {uri!r}; known schemes: {', '.join(sorted(_ADAPTERS))}"
-        )
+    if scheme not in _ADAPTERS:
+        known = ", ".join(sorted(_ADAPTERS))
+        raise ValueError(f"unknown link scheme {scheme!r} in {uri!r}; known schemes: {known}")
+    return scheme
+
+
+def link_class(uri: str) -> type[Link]:
+    target = _ADAPTERS[check_uri(uri)]
     module_name, _, cls_name = target.partition(":")
     module = importlib.import_module(module_name)
     cls: type[Link] = getattr(module, cls_name)
