@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +66,7 @@ class FormationInfo:
     kind: str
     default_n: int
     allowed: str  # human-readable description of the accepted n
-    _accepts: Callable[[int], bool]
+    _accepts: Callable[[int], bool] = field(repr=False, compare=False)
 
     def accepts(self, n: int) -> bool:
         return _is_count(n) and self._accepts(int(n))
