@@ -52,6 +52,9 @@ _SOC_KNOTS = np.array([0.0, 0.05, 0.10, 0.20, 0.50, 0.80, 0.90, 1.00])
 _VOLT_KNOTS = np.array([3.00, 3.45, 3.60, 3.70, 3.80, 3.95, 4.05, 4.20])
 
 
+_EMPTY = np.zeros(0, dtype=np.intp)
+
+
 class Mode(IntEnum):
     """Which controller drives a vehicle."""
 
@@ -60,6 +63,19 @@ class Mode(IntEnum):
     VELOCITY = 2  # velocity setpoint
     TRAJECTORY = 3  # minimum-jerk high-level trajectory (takeoff / land / go_to)
     FALLING = 4  # motors off in the air: falls to the ground, then GROUND
+
+
+# Plain ints for the hot path (enum attribute access is slow in a tight loop).
+_M_GROUND, _M_POSITION, _M_VELOCITY, _M_TRAJECTORY, _M_FALLING = (int(m) for m in Mode)
+
+
+def _nz(mask: NDArray[np.bool_]) -> IntArray:
+    return mask.nonzero()[0]
+
+
+# Per-mode lookup tables (indexed by the mode array).
+_TRACKING = np.array([False, True, False, True, False])  # position loop active
+_MOTORS_ON = np.array([False, True, True, True, False])
 
 
 @dataclass(frozen=True)
@@ -159,6 +175,9 @@ class Dynamics:
         self.battery = np.ones(n)
         self.gust_acc = np.zeros((n, 3))
         self.gust_until = np.full(n, -np.inf)
+        self._gust_end = -math.inf  # latest gust_until, to skip gust work when none is active
+        self._brake_k = math.sqrt(2.0 * params.brake * params.a_max)
+        self._drain = np.where(_MOTORS_ON, 1.0, params.ground_drain) / params.endurance
         self._init_air(np.arange(n))
 
     # ----------------------------------------------------------------- growth
@@ -189,8 +208,7 @@ class Dynamics:
 
     # --------------------------------------------------------------- commands
     def motors_on(self) -> NDArray[np.bool_]:
-        m = self.mode
-        return (m == Mode.POSITION) | (m == Mode.VELOCITY) | (m == Mode.TRAJECTORY)
+        return _MOTORS_ON[self.mode]
 
     def on_ground(self) -> NDArray[np.bool_]:
         return self.mode == Mode.GROUND
@@ -230,7 +248,7 @@ class Dynamics:
         so that the vehicle follows the polynomial instead of lagging and overshooting it.
         """
         dist = np.linalg.norm(np.asarray(target) - self.pos[idx], axis=1)
-        duration = np.maximum(duration, self.params.goto_duration(dist))
+        duration = np.maximum(np.maximum(duration, self.params.goto_duration(dist)), 1e-3)
         self.mode[idx] = Mode.TRAJECTORY
         self.status[idx] = status
         self.armed[idx] = True
@@ -238,6 +256,13 @@ class Dynamics:
         self.tr_p1[idx] = target
         self.tr_t0[idx] = t
         self.tr_T[idx] = duration
+
+    def set_gust(self, idx: IntArray, accel: FloatArray, until: FloatArray) -> None:
+        """External acceleration on vehicles until the given world time (replaces any gust)."""
+        self.gust_acc[idx] = accel
+        self.gust_until[idx] = until
+        if len(idx):
+            self._gust_end = max(self._gust_end, float(np.max(until)))
 
     def cut_motors(self, idx: IntArray, status: int = S_EMERGENCY) -> None:
         """Motors off: vehicles in the air fall, vehicles on the ground stay."""
@@ -278,11 +303,12 @@ class Dynamics:
         p = self.params
         mode = self.mode
         pos, vel = self.pos, self.vel
+        tracking = _TRACKING[mode]
+        ctrl = _MOTORS_ON[mode]
 
         # High-level trajectories: reference and feed-forward from the min-jerk polynomial.
-        traj = mode == Mode.TRAJECTORY
-        if traj.any():
-            ti = np.flatnonzero(traj)
+        ti = _nz(mode == _M_TRAJECTORY)
+        if ti.size:
             T = self.tr_T[ti]
             s, ds, dds = min_jerk((t - self.tr_t0[ti]) / T)
             delta = self.tr_p1[ti] - self.tr_p0[ti]
@@ -290,73 +316,82 @@ class Dynamics:
             self.sp_vel[ti] = delta * (ds / T)[:, None]
             self.sp_acc[ti] = delta * (dds / (T * T))[:, None]
 
-        # Position loop (POSITION and TRAJECTORY): feed-forward + braking-limited correction.
+        # Position loop (POSITION and TRAJECTORY): feed-forward + a correction of speed
+        # min(d / tau, sqrt(2 brake a_max d)) toward the setpoint; the sum clipped to v_max.
         err = self.sp_pos - pos
         dist = np.sqrt(np.einsum("ij,ij->i", err, err))
-        corr_speed = np.minimum(dist / p.tau, np.sqrt(2.0 * p.brake * p.a_max * dist))
-        corr = err * (corr_speed / np.maximum(dist, 1e-12))[:, None]
-        tracking = (mode == Mode.POSITION) | traj
-        v_des = np.where(tracking[:, None], self.sp_vel + corr, self.sp_vel)
-        v_des = _clip_norm(v_des, p.v_max)
+        gain = np.minimum(1.0 / p.tau, self._brake_k / np.sqrt(np.maximum(dist, 1e-12)))
+        gain *= tracking
+        v_des = _clip_norm(self.sp_vel + err * gain[:, None], p.v_max)
 
-        # Velocity loop with the acceleration limit; motors off: gravity and drag.
-        acc = (v_des - vel) / p.tau_v
-        if traj.any():
-            acc[traj] += self.sp_acc[traj]
+        # Velocity loop (+ acceleration feed-forward on trajectories), limited to a_max.
+        acc = (v_des - vel) * (1.0 / p.tau_v)
+        if ti.size:
+            acc[ti] += self.sp_acc[ti]
         acc = _clip_norm(acc, p.a_max)
-        falling = mode == Mode.FALLING
-        if falling.any():
-            acc[falling] = -p.drag * vel[falling]
-            acc[falling, 2] -= GRAVITY
-        gusty = self.gust_until > t
-        if gusty.any():
-            acc[gusty] += self.gust_acc[gusty]
-        ground = mode == Mode.GROUND
-        acc[ground] = 0.0
+        acc *= ctrl[:, None]
+        # Motors off in the air: gravity and drag.
+        fi = _nz(mode == _M_FALLING)
+        if fi.size:
+            acc[fi] = -p.drag * vel[fi]
+            acc[fi, 2] -= GRAVITY
+        gi = _nz(self.gust_until > t) if self._gust_end > t else _EMPTY
+        if gi.size:
+            gi = gi[mode[gi] != _M_GROUND]
+            acc[gi] += self.gust_acc[gi]
 
         vel += acc * h
-        # Hard speed limit for the controllers (a projection: never adds acceleration); a gust
-        # may push a vehicle faster.
-        limited = (tracking | (mode == Mode.VELOCITY)) & ~gusty
-        vel[limited] = _clip_norm(vel[limited], p.v_max)
-        vel[ground] = 0.0
+        # Hard speed limit for the controllers (a projection onto the v_max ball, so it never adds
+        # acceleration); a gust may push a vehicle faster.
+        speed2 = np.einsum("ij,ij->i", vel, vel)
+        fast = ctrl & (speed2 > p.v_max * p.v_max)
+        if gi.size:
+            fast[gi] = False
+        if fast.any():
+            fa = _nz(fast)
+            vel[fa] *= (p.v_max / np.sqrt(speed2[fa]))[:, None]
         pos += vel * h
 
-        # Ground contact: nothing goes below z = 0.
-        below = pos[:, 2] <= 0.0
-        if below.any():
-            pos[below, 2] = 0.0
-            vel[below & (vel[:, 2] < 0.0), 2] = 0.0
-            hit = below & falling
-            mode[hit] = Mode.GROUND
+        # Ground contact: nothing goes below z = 0; a falling vehicle stops there.
+        bi = _nz(pos[:, 2] < 0.0)
+        if bi.size:
+            pos[bi, 2] = 0.0
+            vel[bi, 2] = np.maximum(vel[bi, 2], 0.0)
+            hit = bi[mode[bi] == _M_FALLING]
+            mode[hit] = _M_GROUND
             vel[hit] = 0.0
 
         # Yaw: rate-limited first order toward the setpoint while the motors run.
-        on = tracking | (mode == Mode.VELOCITY)
-        dyaw = (self.sp_yaw - self.yaw + np.pi) % (2.0 * np.pi) - np.pi
-        rate = np.clip(dyaw / p.tau, -p.yaw_rate_max, p.yaw_rate_max)
-        self.yaw = np.where(on, (self.yaw + rate * h + np.pi) % (2.0 * np.pi) - np.pi, self.yaw)
+        dyaw = self.sp_yaw - self.yaw
+        yi = _nz(ctrl & (np.abs(dyaw) > 1e-9))
+        if yi.size:
+            dy = (dyaw[yi] + np.pi) % (2.0 * np.pi) - np.pi
+            rate = np.clip(dy / p.tau, -p.yaw_rate_max, p.yaw_rate_max)
+            step_ = np.where(np.abs(dy) < 1e-6, dy, rate * h)
+            self.yaw[yi] = (self.yaw[yi] + step_ + np.pi) % (2.0 * np.pi) - np.pi
 
         # Trajectory completion: take-off / go-to hold their end point; landing touches down.
-        if traj.any():
-            done = traj & (t + h >= self.tr_t0 + self.tr_T)
-            landing = self.status == S_LANDING
-            hold = np.flatnonzero(done & ~landing)
-            self.mode[hold] = Mode.POSITION
+        if ti.size:
+            done = ti[t + h >= self.tr_t0[ti] + self.tr_T[ti]]
+            landing = self.status[done] == S_LANDING
+            hold = done[~landing]
+            self.mode[hold] = _M_POSITION
             self.status[hold] = S_FLYING
             self.sp_pos[hold] = self.tr_p1[hold]
             self.sp_vel[hold] = 0.0
             self.sp_acc[hold] = 0.0
-            touch = np.flatnonzero(done & landing & (pos[:, 2] <= p.land_eps))
-            self.mode[touch] = Mode.GROUND
+            down = done[landing]
+            touch = down[pos[down, 2] <= p.land_eps]
+            self.mode[touch] = _M_GROUND
             self.status[touch] = S_LANDED
             pos[touch, 2] = 0.0
             vel[touch] = 0.0
 
         # Battery; an empty battery cuts the motors.
-        on = self.motors_on()
-        rate_b = np.where(on, 1.0, p.ground_drain) / p.endurance
-        self.battery = np.maximum(self.battery - rate_b * h, 0.0)
-        empty = on & (self.battery <= 0.0)
-        if empty.any():
-            self.cut_motors(np.flatnonzero(empty))
+        bat = self.battery
+        bat -= self._drain[mode] * h
+        np.maximum(bat, 0.0, out=bat)
+        if bat.min() <= 0.0:
+            empty = _nz(ctrl & (bat <= 0.0))
+            if empty.size:
+                self.cut_motors(empty)

@@ -167,8 +167,10 @@ class World:
         return _readonly(self._last_sp)
 
     def status(self, i: int) -> VehicleStatus:
-        idx = self._index(i)
-        return STATUSES[int(self.status_codes()[idx[0]])]
+        if not isinstance(i, int | np.integer) or isinstance(i, bool):
+            raise ValueError(f"status takes one vehicle index (an int), got {i!r}")
+        k = int(self._index(i)[0])
+        return STATUSES[int(self._dyn.status[k]) if self._alive[k] else S_LOST]
 
     def status_codes(self) -> NDArray[np.int8]:
         """Status of every vehicle as indices into sim.dynamics.STATUSES (LOST when killed)."""
@@ -401,8 +403,7 @@ class World:
         k = len(idx)
         a = self._rows(accel, k, "accel")
         dur = self._scalars(duration, k, "duration", positive=True)
-        self._dyn.gust_acc[idx] = a
-        self._dyn.gust_until[idx] = self.t + dur
+        self._dyn.set_gust(idx, a, self.t + dur)
 
 
 __all__ = ["STATUSES", "Mode", "VehicleParams", "World"]

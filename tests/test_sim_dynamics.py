@@ -122,8 +122,7 @@ def test_motors_off_fall_under_gravity_and_stop_on_the_ground() -> None:
 
 def test_ground_vehicles_do_not_move_even_with_a_gust() -> None:
     d = Dynamics(np.array([[1.0, 2.0, 0.0]]), VehicleParams())
-    d.gust_acc[0] = [5.0, 0.0, 5.0]
-    d.gust_until[0] = 10.0
+    d.set_gust(np.array([0]), np.array([[5.0, 0.0, 5.0]]), np.array([10.0]))
     for k in range(200):
         d.step(k * H, H)
     np.testing.assert_array_equal(d.pos[0], [1.0, 2.0, 0.0])
