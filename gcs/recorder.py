@@ -15,6 +15,7 @@ no wall-clock time unless ``wallclock=True`` puts one in the header.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import logging
@@ -40,7 +41,8 @@ BoolArray = NDArray[np.bool_]
 
 
 def to_jsonable(value: Any, where: str = "value") -> Any:
-    """Plain JSON data from numpy scalars/arrays, tuples, enums, paths; NaN/inf become None."""
+    """Plain JSON data from numpy scalars/arrays, tuples, enums, paths, dataclasses (their
+    fields) and objects with ``to_json()``; NaN and infinities become None."""
     if value is None or isinstance(value, bool | str):
         return value
     if isinstance(value, int | np.integer):
@@ -59,6 +61,9 @@ def to_jsonable(value: Any, where: str = "value") -> Any:
         return [to_jsonable(v, f"{where}[{i}]") for i, v in enumerate(items)]
     if isinstance(value, Path):
         return str(value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        fields = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
+        return to_jsonable(fields, where)
     if hasattr(value, "to_json"):
         return to_jsonable(value.to_json(), where)
     if hasattr(value, "value") and isinstance(value.value, str | int | float):  # enums

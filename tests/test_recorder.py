@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +136,21 @@ def test_wallclock_only_when_asked(tmp_path: Path) -> None:
     log = load_log(path)
     assert log.created is not None and re.match(r"\d{4}-\d\d-\d\dT", log.created)
     assert "created" not in log.header
+
+
+def test_header_takes_dataclasses_and_numpy(tmp_path: Path) -> None:
+    @dataclass(frozen=True)
+    class Arena:
+        xmin: float = 0.0
+        xmax: float = 10.0
+
+    path = tmp_path / "h.jsonl"
+    Recorder(path, {"arena": Arena(), "starts": np.eye(2), "ids": ("a", "b")}).close()
+    assert load_log(path).header == {
+        "arena": {"xmin": 0.0, "xmax": 10.0},
+        "starts": [[1.0, 0.0], [0.0, 1.0]],
+        "ids": ["a", "b"],
+    }
 
 
 def test_every_nth_tick(tmp_path: Path) -> None:
