@@ -221,7 +221,7 @@ def test_invalid_inputs_are_handled() -> None:
     [
         ({"sm": 0.0}, "sm must be a positive number"),
         ({"safety": -1.0}, "safety"),
-        ({"arena": np.zeros((2, 2))}, r"\(3, 2\)"),
+        ({"arena": np.zeros((2, 2))}, r"got shape \(2, 2\)"),
         ({"arena": np.array([[1.0, 0.0], [0, 1], [0, 1]])}, "min <= max"),
         ({"arena": {"xmin": 0}}, "lacks the bound"),
     ],
@@ -236,4 +236,6 @@ def test_bad_parameters(kw: dict, match: str) -> None:
 def test_arena_bounds_accepts_objects_arrays_and_none() -> None:
     np.testing.assert_array_equal(arena_bounds(Box()), BOUNDS)
     np.testing.assert_array_equal(arena_bounds(BOUNDS.tolist()), BOUNDS)
+    np.testing.assert_array_equal(arena_bounds(BOUNDS.T), BOUNDS)
+    np.testing.assert_array_equal(arena_bounds([0, 10, 0, 8, 0, 3]), BOUNDS)
     assert np.all(np.isinf(arena_bounds(None)))

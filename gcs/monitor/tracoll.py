@@ -50,7 +50,10 @@ class ArenaLike(Protocol):
 
 
 def arena_bounds(arena: ArenaLike | ArrayLike | None) -> FloatArray:
-    """Arena as a (3, 2) array of [min, max] per axis; None means unbounded."""
+    """Arena as a (3, 2) array of [min, max] per axis; None means unbounded.
+
+    Accepts an object with xmin..zmax attributes, a mapping with those keys, a (3, 2) array,
+    a (2, 3) array of [mins, maxs], or 6 numbers (xmin, xmax, ymin, ymax, zmin, zmax)."""
     if arena is None:
         return np.array([[-np.inf, np.inf]] * 3)
     if isinstance(arena, ArenaLike):
@@ -69,8 +72,15 @@ def arena_bounds(arena: ArenaLike | ArrayLike | None) -> FloatArray:
             raise ValueError(f"arena mapping lacks the bound {exc.args[0]!r}") from None
     else:
         b = np.asarray(arena, dtype=float)
+        if b.shape == (6,):  # xmin, xmax, ymin, ymax, zmin, zmax
+            b = b.reshape(3, 2)
+        elif b.shape == (2, 3):  # [[xmin, ymin, zmin], [xmax, ymax, zmax]] as sim.world takes
+            b = b.T
     if b.shape != (3, 2):
-        raise ValueError(f"arena bounds must be a (3, 2) array of [min, max], got {b.shape}")
+        raise ValueError(
+            "arena bounds must be a (3, 2) [min, max] per axis array, a (2, 3) [mins, maxs] "
+            f"array or 6 numbers xmin, xmax, ymin, ymax, zmin, zmax; got shape {b.shape}"
+        )
     if np.any(np.isnan(b)) or np.any(b[:, 0] > b[:, 1]):
         raise ValueError(f"arena bounds must satisfy min <= max on every axis, got {b.tolist()}")
     return b
