@@ -309,12 +309,13 @@ class Dynamics:
         # High-level trajectories: reference and feed-forward from the min-jerk polynomial.
         ti = _nz(mode == _M_TRAJECTORY)
         if ti.size:
-            T = self.tr_T[ti]
-            s, ds, dds = min_jerk((t - self.tr_t0[ti]) / T)
-            delta = self.tr_p1[ti] - self.tr_p0[ti]
-            self.sp_pos[ti] = self.tr_p0[ti] + delta * s[:, None]
-            self.sp_vel[ti] = delta * (ds / T)[:, None]
-            self.sp_acc[ti] = delta * (dds / (T * T))[:, None]
+            sel: IntArray | slice = ti if ti.size < len(mode) else slice(None)  # all: no gathers
+            inv_t = 1.0 / self.tr_T[sel]
+            s, ds, dds = min_jerk((t - self.tr_t0[sel]) * inv_t)
+            delta = self.tr_p1[sel] - self.tr_p0[sel]
+            self.sp_pos[sel] = self.tr_p0[sel] + delta * s[:, None]
+            self.sp_vel[sel] = delta * (ds * inv_t)[:, None]
+            self.sp_acc[sel] = delta * (dds * inv_t * inv_t)[:, None]
 
         # Position loop (POSITION and TRAJECTORY): feed-forward + a correction of speed
         # min(d / tau, sqrt(2 brake a_max d)) toward the setpoint; the sum clipped to v_max.
@@ -327,7 +328,7 @@ class Dynamics:
         # Velocity loop (+ acceleration feed-forward on trajectories), limited to a_max.
         acc = (v_des - vel) * (1.0 / p.tau_v)
         if ti.size:
-            acc[ti] += self.sp_acc[ti]
+            acc[sel] += self.sp_acc[sel]
         acc = _clip_norm(acc, p.a_max)
         acc *= ctrl[:, None]
         # Motors off in the air: gravity and drag.

@@ -391,3 +391,69 @@ def test_empty_index_array_is_a_no_op() -> None:
     w.hover([])
     w.step(0.1)
     np.testing.assert_allclose(w.pos[0], [0.0, 0.0, 1.0], atol=1e-9)
+
+
+def test_too_short_duration_is_stretched_to_a_feasible_one_without_overshoot() -> None:
+    p = VehicleParams(v_max=1.5, a_max=3.0)
+    w = World([[0.0, 0.0, 0.0]], params=p)
+    w.takeoff(0, 1.0, 0.2)
+    # Minimum jerk over 1 m needs max(1.875 / v_max, sqrt(5.77 / a_max)) = 1.39 s.
+    feasible = max(1.875 / p.v_max, math.sqrt(10.0 / math.sqrt(3.0) / p.a_max))
+    top, speed, t_flying = 0.0, 0.0, None
+    for _ in range(round(2.5 / w.dt)):
+        w.step(w.dt)
+        top = max(top, float(w.pos[0, 2]))
+        speed = max(speed, float(np.linalg.norm(w.vel[0])))
+        if t_flying is None and w.status(0) == VS.FLYING:
+            t_flying = w.t
+    assert t_flying is not None and abs(t_flying - feasible) < 0.02
+    assert top <= 1.0 + 1e-3
+    assert speed <= p.v_max + 1e-9
+
+
+def test_go_to_default_duration_stays_within_the_limits() -> None:
+    p = VehicleParams(v_max=1.0, a_max=2.0)
+    w = World([[0.0, 0.0, 1.0]], params=p)
+    w.go_to(0, [4.0, 0.0, 1.0])
+    speeds = []
+    for _ in range(round(8.0 / w.dt)):  # 1.875 * 4 m / v_max = 7.5 s
+        w.step(w.dt)
+        speeds.append(float(np.linalg.norm(w.vel[0])))
+    assert max(speeds) <= p.v_max + 1e-9
+    assert max(speeds) > 0.95 * p.v_max  # and uses them: the fastest feasible profile
+    np.testing.assert_allclose(w.pos[0], [4.0, 0.0, 1.0], atol=1e-3)
+
+
+def test_set_position_from_the_ground_lifts_off_with_auto_arm() -> None:
+    w = _ground(1)
+    w.set_position(0, [0.0, 0.0, 1.0])
+    assert w.status(0) == VS.FLYING and w.armed[0]
+    w.step(2.0)
+    assert w.pos[0, 2] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_batch_with_a_killed_vehicle_commands_only_the_living() -> None:
+    w = World([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]])
+    w.kill(1)
+    w.set_position([0, 1, 2], np.array([[0.0, 1.0, 1.0], [1.0, 1.0, 1.0], [2.0, 1.0, 1.0]]))
+    w.step(3.0)
+    np.testing.assert_allclose(w.pos[[0, 2], 1], 1.0, atol=1e-3)
+    np.testing.assert_array_equal(w.pos[1], [1.0, 0.0, 0.0])  # fell straight down and stays
+    assert math.isnan(w.last_setpoint_t[1]) and w.last_setpoint_t[0] == 0.0
+
+
+def test_land_and_hover_on_the_ground_do_nothing() -> None:
+    w = _ground(1)
+    w.land(0, 1.0)
+    w.hover(0)
+    w.step(1.0)
+    assert w.status(0) == VS.IDLE
+    np.testing.assert_array_equal(w.pos[0], [0.0, 0.0, 0.0])
+
+
+def test_added_vehicle_in_the_air_hovers() -> None:
+    w = _ground(1)
+    i = w.add_vehicle([3.0, 3.0, 1.5])
+    assert w.status(i) == VS.FLYING and w.armed[i]
+    w.step(1.0)
+    np.testing.assert_allclose(w.pos[i], [3.0, 3.0, 1.5], atol=1e-9)
