@@ -75,11 +75,17 @@ def _dumps(obj: Any) -> str:
     return json.dumps(obj, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
 
 
-def _numbers(arr: FloatArray, decimals: int) -> str:
-    """A numeric array as JSON text, rounded, with NaN/inf written as null."""
-    text = json.dumps(np.round(arr, decimals).tolist(), separators=(",", ":"))
-    if "N" in text or "I" in text:
-        text = text.replace("-Infinity", "null").replace("Infinity", "null").replace("NaN", "null")
+def _row_format(n: int, decimals: int) -> str:
+    """printf template of an (n, 3) array as a JSON list of [x, y, z] lists."""
+    row = ",".join([f"%.{decimals}f"] * 3)
+    return "[" + ",".join([f"[{row}]"] * n) + "]"
+
+
+def _numbers(arr: FloatArray, template: str) -> str:
+    """An (n, 3) array as JSON text in fixed-point notation, NaN and infinities as null."""
+    text = template % tuple(arr.ravel().tolist())
+    if "n" in text:  # nan, inf, -inf (the only letters fixed-point output can hold)
+        text = text.replace("-inf", "null").replace("inf", "null").replace("nan", "null")
     return text
 
 
@@ -98,7 +104,10 @@ class Recorder:
         if every < 1:
             raise ValueError(f"recorder 'every' must be a positive number of ticks, got {every}")
         self.path = Path(path)
+        if not 0 <= decimals <= 9:
+            raise ValueError(f"recorder 'decimals' must be 0..9, got {decimals}")
         self.decimals = int(decimals)
+        self._templates: dict[int, str] = {}
         self.every = int(every)
         self.ticks = 0
         self.events = 0
@@ -150,7 +159,10 @@ class Recorder:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"tick time must be finite, got {t}")
-        ref, p, cmd = (_numbers(a, self.decimals) for a in arrays)
+        template = self._templates.get(n)
+        if template is None:
+            template = self._templates.setdefault(n, _row_format(n, self.decimals))
+        ref, p, cmd = (_numbers(a, template) for a in arrays)
         line = (
             f'{{"type":"tick","t":{_dumps(round(t, 6))},"ids":{_dumps([str(i) for i in ids])},'
             f'"ref":{ref},"pos":{p},"cmd":{cmd},"active":{_dumps(act.tolist())}}}'
