@@ -144,10 +144,10 @@ class TraColl:
         self.ids: list[str] | None = list(ids) if ids is not None else None
         self._last_warn: dict[tuple[str, str], float] = {}
         # Diagnostics of the last call, for reports and the recorder.
-        self.deviation: FloatArray = np.zeros(0)
-        self.corrected: BoolArray = np.zeros(0, dtype=bool)
-        self.pushed: BoolArray = np.zeros(0, dtype=bool)
-        self.min_distance: float = float("inf")
+        self.deviation: FloatArray = np.zeros(0)  # (n,) |ref - pos|, NaN if not tracked
+        self.corrected: BoolArray = np.zeros(0, dtype=bool)  # (n,) deviation beyond sm
+        self.pushed: BoolArray = np.zeros(0, dtype=bool)  # (n,) in a pair closer than safety
+        self.min_distance: float = float("inf")  # closest such pair, inf if none
 
     def _name(self, i: int, ids: Sequence[str] | None) -> str:
         if ids is not None:
