@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import heapq
+import inspect
 import itertools
 import time
+from collections import deque
+from collections.abc import Awaitable, Callable
 from typing import Protocol
 
 
@@ -112,3 +115,81 @@ def make_clock(speed: str | float | None) -> Clock:
     if value == 1.0:
         return RealClock()
     return ScaledClock(value)
+
+
+class TickStats:
+    """Counters of a fixed-rate loop: ticks run, overruns, skipped deadlines, tick jitter.
+
+    ``jitter`` keeps the latest ``keep`` values of (actual start - deadline) in seconds.
+    """
+
+    def __init__(self, keep: int = 100_000) -> None:
+        self.ticks = 0
+        self.overruns = 0  # ticks that ended after the next deadline
+        self.skipped = 0  # deadlines dropped to catch up after an overrun
+        self.max_jitter = 0.0
+        self.jitter: deque[float] = deque(maxlen=keep)
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile (0..100) of the kept jitter values, NaN if none."""
+        if not self.jitter:
+            return float("nan")
+        values = sorted(self.jitter)
+        k = min(len(values) - 1, max(0, round(q / 100.0 * (len(values) - 1))))
+        return values[k]
+
+
+class Ticker:
+    """Drift-free fixed-rate loop on a ``Clock``: deadlines are ``t0 + k * period`` exactly.
+
+    ``run(tick)`` awaits each deadline, calls ``tick(now)`` (sync or async) and records the
+    jitter (``now - deadline``). A tick that ends after the next deadline is an overrun: the
+    latest deadline already passed runs at once (late), earlier missed ones are skipped and
+    counted, so the loop keeps its phase instead of bursting. ``tick`` returns True to stop.
+    """
+
+    def __init__(self, clock: Clock, rate: float) -> None:
+        if not rate > 0:
+            raise ValueError(f"loop rate must be positive (Hz), got {rate!r}")
+        self.clock = clock
+        self.rate = float(rate)
+        self.period = 1.0 / self.rate
+        self.stats = TickStats()
+        self.t0: float | None = None
+        self.k = 0
+
+    def deadline(self, k: int) -> float:
+        assert self.t0 is not None
+        return self.t0 + k * self.period
+
+    async def run(
+        self,
+        tick: Callable[[float], bool | Awaitable[bool | None] | None],
+        t0: float | None = None,
+    ) -> None:
+        clock = self.clock
+        self.t0 = clock.now() if t0 is None else t0
+        self.k = 0
+        stats = self.stats
+        while True:
+            deadline = self.t0 + self.k * self.period
+            await clock.sleep_until(deadline)
+            now = clock.now()
+            jitter = now - deadline
+            stats.jitter.append(jitter)
+            stats.max_jitter = max(stats.max_jitter, jitter)
+            result = tick(now)
+            if inspect.isawaitable(result):
+                result = await result
+            stats.ticks += 1
+            if result:
+                return
+            self.k += 1
+            end = clock.now()
+            next_deadline = self.t0 + self.k * self.period
+            if end > next_deadline:
+                stats.overruns += 1
+                behind = int((end - self.t0) / self.period) - self.k
+                if behind > 0:
+                    stats.skipped += behind
+                    self.k += behind

@@ -1,0 +1,363 @@
+"""``sim://``: the in-process simulator (``sim.world.World``) behind the link protocol.
+
+URI: ``sim://`` with optional query options, e.g. ``sim://?rate=100&noise=0.003&n=5``:
+
+``rate``       rate of the link's task in Hz (default 100): world advance and telemetry checks
+``dt``         the world's internal physics step in seconds (default 0.01)
+``telemetry``  telemetry rate in Hz (default ``LinkOptions.telemetry_hz``)
+``noise``      position-estimate noise std in metres (default the vehicle model's)
+``n``          number of vehicles when ``LinkOptions.starts`` is not given (on a 1 m grid)
+``seed``       world seed (default ``LinkOptions.seed``)
+``arm``        ``auto`` (motion commands arm, Crazyflie-like; default) or ``explicit``
+
+The world is advanced on the link's clock by its own task, and to the current clock time before
+every command, so a command takes effect exactly when it is sent: with a ``SimClock`` a flight is
+fast and deterministic. Telemetry of every live vehicle goes to the sink in one batch per period
+(``on_telemetry_arrays`` when the sink has it, else one ``Telemetry`` per vehicle). A killed
+vehicle's telemetry stops; after ``lost_after`` seconds of silence it is reported gone.
+
+``.world`` is exposed so that tests and the flight runner inject faults (``inject``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.clock import Clock
+from gcs.links.base import Link, LinkError, LinkOptions, TelemetrySink
+from gcs.types import Setpoint, Telemetry, Vec3, VehicleStatus
+
+log = logging.getLogger(__name__)
+
+_OPTIONS = ("rate", "dt", "telemetry", "noise", "n", "seed", "arm")
+FAULTS = ("carry_away", "kill", "gust", "add")
+
+
+def parse_sim_uri(uri: str) -> dict[str, Any]:
+    """Options of a ``sim://`` URI; an unknown or malformed option raises ValueError."""
+    parts = urlsplit(uri)
+    if parts.scheme != "sim":
+        raise ValueError(f"link URI {uri!r} is not a sim:// URI")
+    if parts.netloc or parts.path not in ("", "/"):
+        raise ValueError(f"sim link URI {uri!r} takes no host or path, only ?options")
+    out: dict[str, Any] = {}
+    for key, value in parse_qsl(parts.query, keep_blank_values=True):
+        if key not in _OPTIONS:
+            raise ValueError(
+                f"unknown option {key!r} in {uri!r}; sim:// accepts {', '.join(_OPTIONS)}"
+            )
+        try:
+            if key in ("n", "seed"):
+                out[key] = int(value)
+            elif key == "arm":
+                if value not in ("auto", "explicit"):
+                    raise ValueError
+                out[key] = value
+            else:
+                out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"option {key}={value!r} in {uri!r} is not valid") from None
+    for key in ("rate", "telemetry"):
+        if key in out and not (math.isfinite(out[key]) and out[key] > 0):
+            raise ValueError(f"option {key} in {uri!r} must be a positive rate in Hz")
+    if "dt" in out and not (math.isfinite(out["dt"]) and out["dt"] > 0):
+        raise ValueError(f"option dt in {uri!r} must be a positive step in seconds")
+    if "noise" in out and not (math.isfinite(out["noise"]) and out["noise"] >= 0):
+        raise ValueError(f"option noise in {uri!r} must be a std in metres >= 0")
+    if "n" in out and out["n"] < 1:
+        raise ValueError(f"option n in {uri!r} must be at least 1")
+    return out
+
+
+def _status_map() -> NDArray[np.int8]:
+    """sim status codes -> gcs.fleet.STATUSES codes."""
+    from gcs.fleet import status_code
+    from sim.dynamics import STATUSES as SIM_STATUSES
+
+    return np.array([status_code(s) for s in SIM_STATUSES], dtype=np.int8)
+
+
+class LoopbackLink(Link):
+    """In-process simulated vehicles (see the module docstring)."""
+
+    schemes = ("sim",)
+
+    def __init__(self, uri: str, clock: Clock, options: LinkOptions | None = None) -> None:
+        super().__init__(uri, clock, options)
+        self.query = parse_sim_uri(uri)
+        opts = self.options
+        self.rate: float = self.query.get("rate", 100.0)
+        self.telemetry_hz: float = self.query.get("telemetry", opts.telemetry_hz)
+        if not (math.isfinite(self.telemetry_hz) and self.telemetry_hz > 0):
+            raise ValueError(f"telemetry rate of {uri!r} must be positive, got {self.telemetry_hz}")
+        if opts.starts is not None:
+            starts = np.asarray(opts.starts, dtype=float)
+            if starts.ndim != 2 or starts.shape[1] != 3:
+                raise ValueError(f"starts for {uri!r} must be (n, 3) positions")
+        else:
+            n = self.query.get("n", len(opts.ids) if opts.ids else 1)
+            side = math.ceil(math.sqrt(n))
+            starts = np.array([[float(i % side), float(i // side), 0.0] for i in range(n)])
+        if opts.ids is not None:
+            ids = list(opts.ids)
+            if len(ids) != len(starts):
+                raise ValueError(
+                    f"{uri!r}: {len(ids)} vehicle ids for {len(starts)} start positions"
+                )
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"{uri!r}: vehicle ids must be unique, got {ids}")
+        else:
+            ids = [f"sim{i + 1}" for i in range(len(starts))]
+        self._starts = starts
+        self._ids: list[str] = ids
+        self._index: dict[str, int] = {u: i for i, u in enumerate(ids)}
+        self._world: Any = None
+        self._sink: TelemetrySink | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._t0 = 0.0
+        self._silent_since: dict[int, float] = {}
+        self._gone: set[int] = set()
+        self._status_map = _status_map()
+        self.telemetry_batches = 0
+
+    # -- lifecycle --------------------------------------------------------------------------
+
+    @property
+    def world(self) -> Any:
+        """The ``sim.world.World`` (after ``connect``)."""
+        if self._world is None:
+            raise LinkError(f"{self.uri}: not connected")
+        return self._world
+
+    async def connect(self, sink: TelemetrySink) -> None:
+        if self._world is not None:
+            raise LinkError(f"{self.uri}: already connected")
+        from sim.dynamics import VehicleParams
+        from sim.world import World
+
+        params = VehicleParams()
+        if "noise" in self.query:
+            params = VehicleParams(noise_std=self.query["noise"])
+        self._world = World(
+            self._starts,
+            params=params,
+            seed=self.query.get("seed", self.options.seed),
+            dt=self.query.get("dt", 0.01),
+            auto_arm=self.query.get("arm", "auto") == "auto",
+        )
+        self._sink = sink
+        self._t0 = self.clock.now()
+        for uav in self._ids:
+            sink.on_presence(uav, True, "connected")
+        self._push_telemetry()
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=f"sim {self.uri}")
+
+    async def close(self) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            try:
+                await task
+            except asyncio.CancelledError:
+                pass
+            except Exception:  # pragma: no cover - logged by _run already
+                pass
+        self._sink = None
+
+    def vehicles(self) -> list[str]:
+        if self._world is None:
+            return []
+        alive = self._world.alive
+        return [u for u, i in self._index.items() if alive[i] and i not in self._gone]
+
+    async def _run(self) -> None:
+        clock = self.clock
+        t0 = self._t0
+        step = 1.0 / self.rate
+        period = 1.0 / self.telemetry_hz
+        k = 0
+        next_tm = t0 + period
+        try:
+            while True:
+                k += 1
+                deadline = t0 + k * step
+                await clock.sleep_until(deadline)
+                self._sync()
+                now = clock.now()
+                if now >= next_tm - 1e-9:
+                    self._push_telemetry()
+                    next_tm = t0 + (math.floor((now - t0) / period + 1e-9) + 1) * period
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            log.exception("%s: simulator task failed", self.uri)
+            raise
+
+    def _sync(self) -> None:
+        """Advance the world to the link clock's now."""
+        self._world.advance_to(self.clock.now() - self._t0)
+
+    def _push_telemetry(self) -> None:
+        sink, w = self._sink, self._world
+        if sink is None:
+            return
+        now = self.clock.now()
+        pos, vel, yaw, battery = w.measure()
+        alive = np.asarray(w.alive)
+        rows = np.flatnonzero(alive)
+        for i in np.flatnonzero(~alive):
+            since = self._silent_since.setdefault(int(i), now)
+            if i not in self._gone and now - since >= self.options.lost_after:
+                self._gone.add(int(i))
+                sink.on_presence(self._ids[i], False, "no telemetry")
+        if len(rows) == 0:
+            return
+        status = self._status_map[w.status_codes()[rows]]
+        ids = [self._ids[i] for i in rows] if len(rows) < len(self._ids) else self._ids
+        self.telemetry_batches += 1
+        batch = getattr(sink, "on_telemetry_arrays", None)
+        if batch is not None:
+            batch(ids, now, pos[rows], vel[rows], yaw[rows], battery[rows], status)
+            return
+        from gcs.fleet import STATUSES
+
+        for k, i in enumerate(rows):
+            sink.on_telemetry(
+                Telemetry(
+                    uav=self._ids[i],
+                    t=now,
+                    pos=tuple(pos[i].tolist()),  # type: ignore[arg-type]
+                    vel=tuple(vel[i].tolist()),  # type: ignore[arg-type]
+                    yaw=float(yaw[i]),
+                    battery=float(battery[i]),
+                    status=STATUSES[int(status[k])],
+                )
+            )
+
+    # -- commands ---------------------------------------------------------------------------
+
+    def _rows(self, ids: Sequence[str]) -> NDArray[np.intp]:
+        if self._world is None:
+            raise LinkError(f"{self.uri}: not connected")
+        try:
+            return np.array([self._index[u] for u in ids], dtype=np.intp)
+        except KeyError as exc:
+            raise LinkError(f"{self.uri}: no vehicle {exc.args[0]!r} on this link") from None
+
+    async def arm(self, ids: Sequence[str]) -> None:
+        rows = self._rows(ids)
+        self._sync()
+        self._world.arm(rows)
+
+    async def takeoff(self, ids: Sequence[str], altitude: float, duration: float) -> None:
+        rows = self._rows(ids)
+        if not (math.isfinite(altitude) and altitude > 0):
+            raise LinkError(f"{self.uri}: take-off altitude must be > 0 m, got {altitude}")
+        self._sync()
+        self._world.takeoff(rows, altitude, duration if duration > 0 else None)
+
+    async def land(self, ids: Sequence[str], duration: float) -> None:
+        rows = self._rows(ids)
+        self._sync()
+        self._world.land(rows, duration if duration > 0 else None)
+
+    async def go_to(self, targets: Mapping[str, Vec3], duration: float) -> None:
+        rows = self._rows(list(targets))
+        self._sync()
+        goal = np.array(list(targets.values()), dtype=float).reshape(-1, 3)
+        self._world.go_to(rows, goal, duration if duration > 0 else None)
+
+    def send_setpoints(self, setpoints: Sequence[Setpoint]) -> None:
+        if not setpoints:
+            return
+        rows = self._rows([s.uav for s in setpoints])
+        pos = np.array([s.pos for s in setpoints], dtype=float)
+        vel = np.array([s.vel for s in setpoints], dtype=float)
+        yaw = np.array([s.yaw for s in setpoints], dtype=float)
+        self._sync()
+        self._world.set_position(rows, pos, vel, yaw)
+
+    def send_setpoint_arrays(
+        self,
+        ids: Sequence[str],
+        pos: NDArray[np.float64],
+        vel: NDArray[np.float64],
+        yaw: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Batched ``send_setpoints``: rows of ``pos``/``vel`` (k, 3) for ``ids``."""
+        if len(ids) == 0:
+            return
+        rows = self._rows(ids)
+        self._sync()
+        self._world.set_position(rows, pos, vel, 0.0 if yaw is None else yaw)
+
+    async def stop(self, ids: Sequence[str]) -> None:
+        rows = self._rows(ids)
+        self._sync()
+        self._world.hover(rows)
+
+    async def emergency_stop(self, ids: Sequence[str]) -> None:
+        rows = self._rows(ids)
+        self._sync()
+        self._world.emergency_stop(rows)
+
+    # -- faults -----------------------------------------------------------------------------
+
+    def add_vehicle(self, pos: Vec3, uav: str | None = None) -> str:
+        """A new vehicle appears at ``pos`` (on the ground if z is about 0); returns its id."""
+        w = self.world
+        if uav is not None and uav in self._index:
+            raise LinkError(f"{self.uri}: a vehicle named {uav!r} already exists")
+        self._sync()
+        i = w.add_vehicle(pos)
+        name = uav or f"sim{i + 1}"
+        while name in self._index:
+            name += "+"
+        self._ids.append(name)
+        self._index[name] = i
+        if self._sink is not None:
+            self._sink.on_presence(name, True, "added")
+        self._push_telemetry()
+        return name
+
+    def inject(self, kind: str, uav: str, **params: Any) -> str:
+        """Apply one fault now: ``carry_away`` (to), ``kill``, ``gust`` (accel, duration),
+        ``add`` (pos). Returns the UAV id (the new one for ``add``)."""
+        if kind == "add":
+            pos = params.get("pos", params.get("start"))
+            if pos is None:
+                raise ValueError(f"fault add of {uav!r} needs a position (pos)")
+            return self.add_vehicle(tuple(float(v) for v in pos), uav)  # type: ignore[arg-type]
+        if kind not in FAULTS:
+            raise ValueError(f"unknown fault kind {kind!r}; known: {', '.join(FAULTS)}")
+        i = int(self._rows([uav])[0])
+        self._sync()
+        w = self._world
+        if kind == "carry_away":
+            to = params.get("to")
+            if to is None:
+                raise ValueError(f"fault carry_away of {uav!r} needs a destination (to)")
+            w.carry_away(i, np.asarray(to, dtype=float))
+        elif kind == "kill":
+            w.kill(i)
+            self._silent_since[i] = self.clock.now()
+        else:
+            accel = params.get("accel")
+            duration = params.get("duration")
+            if accel is None or duration is None:
+                raise ValueError(f"fault gust on {uav!r} needs accel and duration")
+            w.gust(i, np.asarray(accel, dtype=float), float(duration))
+        log.info("%s: fault %s on %s %s", self.uri, kind, uav, params or "")
+        return uav
+
+    def is_on_ground(self, uav: str) -> bool:
+        i = int(self._rows([uav])[0])
+        return bool(self.world.status(i) in (VehicleStatus.LANDED, VehicleStatus.IDLE))
