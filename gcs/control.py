@@ -1,0 +1,767 @@
+"""The fixed-rate control loop: the one place that wires fleet, plan, monitors, links and log.
+
+Every tick (default 50 Hz, drift-free deadlines ``t0 + k * period`` on a ``Clock``):
+
+    snapshot -> monitors (removal, health) -> re-plan if events need it -> sample the plan
+    -> Tra-Coll -> one ``send_setpoints`` call per link -> record
+
+Mission time ``t`` is clock time minus the loop's start; plans, events and the log use it.
+Phase hooks (the runtime contract): a UAV is armed before the first tick, gets
+``link.takeoff`` at the start of the "takeoff" phase, streams setpoints once the take-off phase
+ends, and gets ``link.land`` at the start of the "land" phase. Link commands run as tasks so a
+slow acknowledgement never stalls the tick; a failed command is an event and lands the swarm.
+
+Removal: the UAV goes passive (commanded to land, no more setpoints); the others keep their
+slots (``on_removal="hold"``) or re-form through ``replan`` (``"reform"``). Join: a vehicle of the
+plan that appears on a link later is armed, taken off and added through ``replan``. A health
+failsafe (low battery) or ``request_land`` lands every UAV. A lost link counts as a removal.
+
+Per-tick work is vectorised over UAVs (numpy arrays in plan order); only events loop in Python.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable, Coroutine, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
+
+from gcs.clock import Clock, Ticker, TickStats
+from gcs.fleet import Fleet, status_code
+from gcs.types import Event, Vec3, VehicleStatus
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+_GROUND_CODES = np.array(
+    [status_code(s) for s in (VehicleStatus.IDLE, VehicleStatus.ARMED, VehicleStatus.LANDED)]
+)
+GROUND_Z = 0.05  # m: below this a vehicle without a ground status counts as landed
+
+
+class PlanLike(Protocol):
+    """What the loop needs of ``gcs.planner.timeline.Plan``."""
+
+    @property
+    def uav_ids(self) -> tuple[str, ...]: ...
+
+    @property
+    def makespan(self) -> float: ...
+
+    phases: Sequence[Any]
+    trajectory: Any
+
+    def sample(self, t: float) -> tuple[FloatArray, FloatArray]: ...
+
+    def members_at(self, t: float) -> BoolArray: ...
+
+    def phase_at(self, t: float) -> Any: ...
+
+
+Replan = Callable[[Any, float, Mapping[str, Vec3], Sequence[str]], Any]
+
+
+@dataclass
+class PhaseRecord:
+    """One phase of the flown plan: planned window and when its goal was actually reached."""
+
+    name: str
+    kind: str
+    t0: float
+    t1: float
+    limit: float | None
+    reached: float | None = None  # mission time all UAVs were within tolerance of the goal
+    met: bool | None = None  # None: no limit, or interrupted by a re-plan
+
+    @property
+    def flown(self) -> float | None:
+        return None if self.reached is None else self.reached - self.t0
+
+
+@dataclass
+class LoopResult:
+    """What the loop observed; ``gcs.flight`` turns it into a report."""
+
+    completed: bool  # every flying UAV landed
+    t_end: float  # mission time of the last tick
+    touchdown: float | None  # mission time the last UAV landed
+    planned_makespan: float  # of the first plan
+    final_makespan: float  # of the plan flown at the end (after re-plans)
+    min_separation: float
+    min_separation_at: tuple[float, str, str] | None
+    max_deviation: float  # over UAVs never removed, while streaming setpoints
+    max_deviation_at: tuple[float, str] | None
+    deviation_by_uav: dict[str, float]
+    phases: list[PhaseRecord]
+    events: list[Event]
+    failsafe: str | None
+    removed: list[str]
+    joined: list[str]
+    stats: TickStats
+    plan: Any = None
+
+
+@dataclass
+class _State:
+    """Per-UAV runtime flags, plan order."""
+
+    n: int
+    launched: BoolArray = field(init=False)  # take-off commanded (or already in the air)
+    stream_from: FloatArray = field(init=False)  # mission time setpoints may start
+    passive: BoolArray = field(init=False)  # removed: no more setpoints
+    leaving: BoolArray = field(init=False)  # dropped by the plan, holding until it is removed
+    hold_pos: FloatArray = field(init=False)
+    landing: BoolArray = field(init=False)  # land commanded
+    ever_removed: BoolArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.launched = np.zeros(self.n, dtype=bool)
+        self.stream_from = np.full(self.n, np.inf)
+        self.passive = np.zeros(self.n, dtype=bool)
+        self.leaving = np.zeros(self.n, dtype=bool)
+        self.hold_pos = np.full((self.n, 3), np.nan)
+        self.landing = np.zeros(self.n, dtype=bool)
+        self.ever_removed = np.zeros(self.n, dtype=bool)
+
+
+class ControlLoop:
+    """Flies ``plan`` with the vehicles of ``fleet`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        fleet: Fleet,
+        clock: Clock,
+        plan: PlanLike,
+        *,
+        rate: float = 50.0,
+        removal: Any = None,
+        tracoll: Any = None,
+        health: Any = None,
+        recorder: Any = None,
+        replan: Replan | None = None,
+        on_removal: str = "hold",
+        window_tol: float = 0.3,
+        land_grace: float = 5.0,
+        land_duration: float | None = None,
+        on_event: Callable[[Event], None] | None = None,
+    ) -> None:
+        if on_removal not in ("hold", "reform"):
+            raise ValueError(f"on_removal must be 'hold' or 'reform', got {on_removal!r}")
+        if on_removal == "reform" and replan is None:
+            raise ValueError("on_removal 'reform' needs a replan function")
+        self.fleet = fleet
+        self.clock = clock
+        self.plan = plan
+        self.ids: tuple[str, ...] = tuple(plan.uav_ids)
+        self.n = len(self.ids)
+        self.ticker = Ticker(clock, rate)
+        self.removal = removal
+        self.tracoll = tracoll
+        self.health = health
+        self.recorder = recorder
+        self.replan = replan
+        self.on_removal = on_removal
+        self.window_tol = float(window_tol)
+        self.land_grace = float(land_grace)
+        self.land_duration = land_duration
+        self.on_event = on_event
+        self.events: list[Event] = []
+        self.t0: float = 0.0
+        self.t = 0.0
+        self._st = _State(self.n)
+        self._rows = np.full(self.n, -1, dtype=np.intp)
+        self._fleet_version = -1
+        self._phase_key: tuple[str, float] | None = None
+        self._phase: Any = None
+        self._prev_member: BoolArray | None = None
+        self._records: list[PhaseRecord] = []
+        self._open: list[tuple[PhaseRecord, FloatArray]] = []
+        self._failsafe: str | None = None
+        self._land_all_at: float | None = None
+        self._land_requested: str | None = None
+        self._touchdown: float | None = None
+        self._completed = False
+        self._min_sep = np.inf
+        self._min_sep_at: tuple[float, str, str] | None = None
+        self._dev = np.zeros(self.n)
+        self._dev_t = np.zeros(self.n)
+        self._removed: list[str] = []
+        self._joined: list[str] = []
+        self._planned_makespan = float(plan.makespan)
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._command_errors: list[str] = []
+        self.started = asyncio.Event()  # set once t0 is known and the first tick is due
+
+    # -- public -----------------------------------------------------------------------------
+
+    @property
+    def stats(self) -> TickStats:
+        return self.ticker.stats
+
+    def request_land(self, reason: str = "abort") -> None:
+        """Land every UAV at the next tick (thread-unsafe; call from the loop's event loop)."""
+        self._land_requested = reason
+
+    async def run(self, t0: float | None = None) -> LoopResult:
+        """Arm, then tick until every flying UAV has landed (or the landing grace ran out)."""
+        self._map_rows()
+        first = np.asarray(self.plan.members_at(self.plan.phases[0].t0), dtype=bool)
+        ids = [u for u, r, m in zip(self.ids, self._rows, first, strict=True) if r >= 0 and m]
+        for link, group in self.fleet.by_link(ids).items():
+            await link.arm(group)
+        self.fleet.drain_changes()
+        self.t0 = self.clock.now() if t0 is None else t0
+        self.started.set()
+        try:
+            await self.ticker.run(self._tick, self.t0)
+        finally:
+            await self._drain_tasks()
+        return self.result()
+
+    async def land_now(self, reason: str = "abort") -> None:
+        """Command every flying UAV to land and wait for the links to accept (for shutdown)."""
+        self._emit(Event(self.t, "land_all", detail={"reason": reason}))
+        targets = [
+            u
+            for u, up, pas in zip(self.ids, self._st.launched, self._st.passive, strict=True)
+            if up and not pas
+        ]
+        self._st.landing[:] = True
+        duration = self._land_time()
+        for link, group in self.fleet.by_link(targets).items():
+            try:
+                await link.land(group, duration)
+            except Exception as exc:  # a failing link must not stop the others landing
+                log.error("land on %s failed: %s", link.uri, exc)
+        await self._drain_tasks()
+
+    def note(self, event: Event) -> None:
+        """Record an event from outside the loop (an injected fault, an operator command)."""
+        self._emit(event)
+
+    def result(self) -> LoopResult:
+        dev = np.where(self._st.ever_removed, 0.0, self._dev)
+        k = int(np.argmax(dev)) if self.n else 0
+        return LoopResult(
+            completed=self._completed,
+            t_end=self.t,
+            touchdown=self._touchdown,
+            planned_makespan=self._planned_makespan,
+            final_makespan=float(self.plan.makespan),
+            min_separation=float(self._min_sep),
+            min_separation_at=self._min_sep_at,
+            max_deviation=float(dev[k]) if self.n else 0.0,
+            max_deviation_at=(float(self._dev_t[k]), self.ids[k]) if self.n and dev[k] else None,
+            deviation_by_uav={u: float(d) for u, d in zip(self.ids, self._dev, strict=True)},
+            phases=list(self._records),
+            events=list(self.events),
+            failsafe=self._failsafe,
+            removed=list(self._removed),
+            joined=list(self._joined),
+            stats=self.stats,
+            plan=self.plan,
+        )
+
+    # -- the tick ---------------------------------------------------------------------------
+
+    def _tick(self, now: float) -> bool:
+        tm = now - self.t0
+        self.t = tm
+        st = self._st
+        if self.fleet.version != self._fleet_version:
+            self._map_rows()
+        rows = self._rows
+        known = rows >= 0
+        snap = self.fleet.snapshot(now)
+        safe = np.where(known, rows, 0)
+        pos = np.where(known[:, None], snap.pos[safe], np.nan)
+        stamp = np.where(known, snap.stamp[safe] - self.t0, -np.inf)
+        present = known & snap.present[safe]
+        battery = np.where(known, snap.battery[safe], np.nan)
+        status = np.where(known, snap.status[safe], -1)
+
+        for uav, appeared, _reason in self.fleet.drain_changes():
+            if appeared:
+                self._on_appeared(uav, tm, pos)
+        if self._land_requested is not None and self._land_all_at is None:
+            reason, self._land_requested = self._land_requested, None
+            self._land_all(tm, reason)
+
+        self._phases(tm)
+        member = self._membership(tm, present, pos)
+        ref_pos, ref_vel = self._reference(tm)
+        stream = self._streaming(tm, member, present)
+
+        events: list[Event] = []
+        if self.removal is not None:
+            events += self.removal.update(tm, pos, stamp, ref_pos, stream)
+        if self.health is not None:
+            events += self.health.update(tm, battery, present, self._in_swarm(member))
+        if events and self._handle(events, tm, pos, present):
+            member = self._membership(tm, present, pos)
+            ref_pos, ref_vel = self._reference(tm)
+        stream = self._streaming(tm, member, present)
+
+        cmd_pos = np.full((self.n, 3), np.nan)
+        if stream.any():
+            if self.tracoll is not None:
+                cp, cv, sep_events = self.tracoll.correct(tm, ref_pos, ref_vel, pos, stream)
+                for e in sep_events:
+                    self._emit(e)
+            else:
+                cp, cv = ref_pos, ref_vel
+            cmd_pos[stream] = cp[stream]
+            self.fleet.send_setpoints(rows[stream], cp[stream], cv[stream])
+
+        flying = self._in_swarm(member) & present
+        self._measure(tm, pos, ref_pos, flying, stream)
+        self._windows(tm, pos, flying & ~st.leaving)
+        if self.recorder is not None:
+            self.recorder.tick(tm, self.ids, ref_pos, pos, cmd_pos, flying)
+        return self._done(tm, pos, status, flying)
+
+    def _in_swarm(self, member: BoolArray) -> BoolArray:
+        st = self._st
+        return (member | st.leaving) & st.launched & ~st.passive
+
+    def _streaming(self, tm: float, member: BoolArray, present: BoolArray) -> BoolArray:
+        st = self._st
+        return self._in_swarm(member) & present & ~st.landing & (tm >= st.stream_from)
+
+    def _reference(self, tm: float) -> tuple[FloatArray, FloatArray]:
+        ref_pos, ref_vel = self.plan.sample(tm)
+        leaving = self._st.leaving
+        if leaving.any():
+            ref_pos = ref_pos.copy()
+            ref_vel = ref_vel.copy()
+            ref_pos[leaving] = self._st.hold_pos[leaving]
+            ref_vel[leaving] = 0.0
+        return ref_pos, ref_vel
+
+    def _membership(self, tm: float, present: BoolArray, pos: FloatArray) -> BoolArray:
+        """Plan membership now; reacts to the plan dropping or adding a UAV."""
+        st = self._st
+        member = np.asarray(self.plan.members_at(tm), dtype=bool)
+        prev = self._prev_member if self._prev_member is not None else member
+        self._prev_member = member
+        if self._land_all_at is not None:
+            return member
+        # Dropped by the plan (a scheduled removal): hold its last reference until the removal
+        # detector sees it leave (or the swarm lands).
+        left = prev & ~member & st.launched & ~st.passive & ~st.leaving & ~st.landing
+        if left.any():
+            ref_prev, _ = self.plan.sample(max(tm - self.ticker.period, 0.0))
+            st.leaving[left] = True
+            st.hold_pos[left] = ref_prev[left]
+        # Added by the plan (a scheduled join) and on its link: take it off now.
+        arrive = member & ~st.launched & ~st.passive & present
+        if self._phase is not None and self._phase.kind in ("takeoff", "land"):
+            arrive[:] = False
+        for i in np.flatnonzero(arrive):
+            self._joined.append(self.ids[i])
+            self._emit(Event(tm, "joined", self.ids[i], {"scheduled": True}))
+            self._launch_joiner(int(i), tm, pos[i])
+        return member
+
+    def _map_rows(self) -> None:
+        self._rows = self.fleet.indices(self.ids)
+        self._fleet_version = self.fleet.version
+
+    # -- phases and hooks -------------------------------------------------------------------
+
+    def _phases(self, tm: float) -> None:
+        phase = self.plan.phase_at(tm)
+        key = (phase.name, float(phase.t0))
+        if key == self._phase_key:
+            return
+        self._phase_key = key
+        self._phase = phase
+        self._emit(
+            Event(
+                tm,
+                "phase_start",
+                detail={
+                    "name": phase.name,
+                    "kind": phase.kind,
+                    "t0": float(phase.t0),
+                    "t1": float(phase.t1),
+                    "limit": phase.limit,
+                },
+            )
+        )
+        record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
+        self._records.append(record)
+        goal, _ = self.plan.sample(float(phase.t1))
+        self._open.append((record, goal))
+        if self._land_all_at is not None:
+            return
+        if phase.kind == "takeoff":
+            self._takeoff_phase(tm, phase)
+        elif phase.kind == "land":
+            self._land_phase(tm, phase)
+
+    def _phase_uavs(self, phase: Any, tm: float) -> BoolArray:
+        """Which UAVs a take-off or land phase moves (``Phase.uavs``; None = every member)."""
+        uavs = getattr(phase, "uavs", None)
+        if uavs is None:
+            return np.asarray(self.plan.members_at(max(tm, float(phase.t0))), dtype=bool).copy()
+        return np.isin(np.array(self.ids), list(uavs))
+
+    def _takeoff_phase(self, tm: float, phase: Any) -> None:
+        st = self._st
+        end = float(phase.t1)
+        movers = self._phase_uavs(phase, tm)
+        member = np.asarray(self.plan.members_at(end), dtype=bool)
+        known = self._rows >= 0
+        # Members already in the air hold by themselves and stream once the climb is over.
+        airborne = member & ~movers & known & ~st.launched & ~st.passive
+        st.launched[airborne] = True
+        st.stream_from[airborne] = end
+        todo = movers & known & ~st.launched & ~st.passive
+        if not todo.any():
+            return
+        goal, _ = self.plan.sample(end)
+        first = not st.launched.any()
+        if not first:
+            for i in np.flatnonzero(todo):
+                self._joined.append(self.ids[i])
+                self._emit(Event(tm, "joined", self.ids[i], {"scheduled": True}))
+        st.launched[todo] = True
+        st.stream_from[todo] = end
+        self._takeoff(np.flatnonzero(todo), goal[:, 2], max(end - tm, 0.0), arm=not first)
+
+    def _takeoff(
+        self, idx: NDArray[np.intp], altitude: FloatArray, duration: float, arm: bool = False
+    ) -> None:
+        """One take-off call per link and altitude (to the centimetre); ``arm`` first."""
+        alts = np.round(altitude[idx], 2)
+        for alt in np.unique(alts):
+            group = [self.ids[i] for i in idx[alts == alt]]
+            for link, uavs in self.fleet.by_link(group).items():
+                self._command(
+                    self._arm_takeoff(link, uavs, float(alt), duration, arm), f"takeoff {uavs}"
+                )
+
+    @staticmethod
+    async def _arm_takeoff(
+        link: Any, uavs: list[str], alt: float, duration: float, arm: bool
+    ) -> None:
+        if arm:
+            await link.arm(uavs)
+        await link.takeoff(uavs, alt, duration)
+
+    def _is_final(self, phase: Any) -> bool:
+        return phase is not None and phase is self.plan.phases[-1]
+
+    def _land_phase(self, tm: float, phase: Any) -> None:
+        st = self._st
+        todo = self._phase_uavs(phase, tm) & st.launched & ~st.passive & ~st.landing
+        if self._is_final(phase):
+            todo = st.launched & ~st.passive & ~st.landing
+        st.landing[todo] = True
+        duration = max(float(phase.t1) - tm, 0.1)
+        self._land([self.ids[i] for i in np.flatnonzero(todo)], duration)
+
+    def _land(self, uavs: Sequence[str], duration: float) -> None:
+        for link, group in self.fleet.by_link(uavs).items():
+            self._command(link.land(group, duration), f"land {group}")
+
+    def _land_time(self) -> float:
+        if self.land_duration is not None:
+            return self.land_duration
+        for phase in reversed(list(self.plan.phases)):
+            if phase.kind == "land":
+                return max(float(phase.t1) - float(phase.t0), 0.5)
+        return 5.0
+
+    def _land_all(self, tm: float, reason: str) -> None:
+        st = self._st
+        self._land_all_at = tm
+        self._emit(Event(tm, "land_all", detail={"reason": reason}))
+        todo = st.launched & ~st.passive & ~st.landing
+        st.landing[:] = True
+        self._land([self.ids[i] for i in np.flatnonzero(todo)], self._land_time())
+        for record, _ in self._open:
+            if record.met is None and record.reached is None:
+                record.met = None
+        self._open.clear()
+
+    def _command(self, coro: Coroutine[Any, Any, None], what: str) -> None:
+        async def run() -> None:
+            try:
+                await coro
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                self._command_errors.append(f"{what}: {exc}")
+                self._emit(
+                    Event(self.t, "command_failed", detail={"command": what, "error": str(exc)})
+                )
+                if self._land_all_at is None:
+                    self._failsafe = self._failsafe or "command_failed"
+                    self._land_requested = "command failed"
+
+        task = asyncio.get_running_loop().create_task(run())
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _drain_tasks(self) -> None:
+        if self._tasks:
+            await asyncio.gather(*list(self._tasks), return_exceptions=True)
+
+    # -- events -----------------------------------------------------------------------------
+
+    def _emit(self, event: Event) -> None:
+        self.events.append(event)
+        if self.recorder is not None:
+            self.recorder.event(event)
+        if self.on_event is not None:
+            self.on_event(event)
+
+    def _handle(
+        self, events: Sequence[Event], tm: float, pos: FloatArray, present: BoolArray
+    ) -> bool:
+        """React to monitor events; True if the plan changed."""
+        st = self._st
+        index = {u: i for i, u in enumerate(self.ids)}
+        removed: list[int] = []
+        for e in events:
+            self._emit(e)
+            i = index.get(e.uav) if e.uav is not None else None
+            if e.kind in ("removal", "link_lost") and i is not None and not st.passive[i]:
+                removed.append(i)
+            elif (
+                e.kind == "low_battery"
+                and e.detail.get("failsafe", "land") == "land"
+                and self._land_all_at is None
+            ):
+                self._failsafe = f"low battery on {e.uav}"
+                self._emit(Event(tm, "failsafe", e.uav, {"action": "land", "cause": e.kind}))
+                self._land_all(tm, "low battery")
+        if not removed:
+            return False
+        unplanned = [self.ids[i] for i in removed if not st.leaving[i]]
+        for i in removed:
+            st.passive[i] = True
+            st.leaving[i] = False
+            st.ever_removed[i] = True
+            self._removed.append(self.ids[i])
+            if present[i] and st.launched[i] and not st.landing[i]:
+                st.landing[i] = True
+                self._land([self.ids[i]], self._land_time())
+        if (
+            self.on_removal != "reform"
+            or not unplanned  # the plan already re-forms without them
+            or self._land_all_at is not None
+            or (self._phase is not None and self._phase.kind == "land")
+        ):
+            return False
+        return self._replan(tm, pos, "removal", unplanned)
+
+    def _replan(self, tm: float, pos: FloatArray, reason: str, uavs: Sequence[str]) -> bool:
+        st = self._st
+        assert self.replan is not None
+        members_now = self.plan.members_at(tm) | ~st.launched & (self._rows >= 0)
+        keep = ~st.passive & members_now & np.all(np.isfinite(pos), axis=1)
+        if reason != "join":
+            keep &= st.launched
+        members = [self.ids[i] for i in np.flatnonzero(keep)]
+        live = {self.ids[i]: tuple(float(v) for v in pos[i]) for i in np.flatnonzero(keep)}
+        try:
+            plan = self.replan(self.plan, tm, live, members)
+        except Exception as exc:
+            log.error("re-plan after %s of %s failed: %s", reason, uavs, exc)
+            self._emit(Event(tm, "replan_failed", detail={"reason": reason, "error": str(exc)}))
+            return False
+        if tuple(plan.uav_ids) != self.ids:
+            raise ValueError("a re-plan must keep the plan's uav_ids")
+        self.plan = plan
+        self._emit(
+            Event(
+                tm,
+                "replan",
+                detail={
+                    "reason": reason,
+                    "uavs": list(uavs),
+                    "members": members,
+                    "makespan": float(plan.makespan),
+                },
+            )
+        )
+        for record, _ in self._open:
+            if record.reached is None:
+                record.met = None
+        self._open.clear()
+        self._phase_key = None
+        self._phases(tm)
+        return True
+
+    def _on_appeared(self, uav: str, tm: float, pos: FloatArray) -> None:
+        st = self._st
+        if uav not in self.ids:
+            self._emit(Event(tm, "unknown_vehicle", uav, {"note": "not in the plan; ignored"}))
+            return
+        self._map_rows()
+        i = self.ids.index(uav)
+        if st.launched[i] or st.passive[i] or self._land_all_at is not None:
+            return
+        phase = self._phase
+        if phase is None or self._is_final(phase):
+            return  # present for the first take-off, or too late to join
+        if phase.kind == "takeoff" and self._phase_uavs(phase, tm)[i]:
+            # Appeared during its own climb: take off for the rest of the phase.
+            end = float(phase.t1)
+            goal, _ = self.plan.sample(end)
+            st.launched[i] = True
+            st.stream_from[i] = end
+            self._joined.append(uav)
+            self._emit(Event(tm, "joined", uav, {"scheduled": True}))
+            self._takeoff(np.array([i]), goal[:, 2], max(end - tm, 0.5), arm=True)
+            return
+        traj = self.plan.trajectory
+        later = traj.member[:, i] & (traj.times[1:] > tm)
+        now_member = bool(self.plan.members_at(tm)[i])
+        if later.any() and not now_member:
+            self._emit(Event(tm, "appeared", uav, {"join_at": float(traj.times[:-1][later][0])}))
+            return  # the plan takes it in at its scheduled time
+        if self.replan is None:
+            self._emit(Event(tm, "unknown_vehicle", uav, {"note": "no re-planner; ignored"}))
+            return
+        snap = self.fleet.snapshot()
+        live_pos = pos.copy()
+        live_pos[i] = snap.pos[self._rows[i]]
+        if not self._replan(tm, live_pos, "join", [uav]):
+            return
+        self._prev_member = np.asarray(self.plan.members_at(tm), dtype=bool)
+        self._joined.append(uav)
+        self._emit(Event(tm, "joined", uav, {"scheduled": False}))
+        self._launch_joiner(i, tm, live_pos[i])
+
+    def _launch_joiner(self, i: int, tm: float, where: FloatArray) -> None:
+        """Arm and take off the joiner along its planned climb, then stream its setpoints."""
+        st = self._st
+        st.launched[i] = True
+        uav = self.ids[i]
+        link = self.fleet.link_of(uav)
+        if np.isfinite(where[2]) and where[2] > 2 * GROUND_Z:
+            st.stream_from[i] = tm  # already in the air
+            return
+        traj = self.plan.trajectory
+        times, end = traj.times, traj.end
+        alt = float(np.max(end[:, i, 2]))
+        t_up = tm + 1.0
+        for k in range(len(times) - 1):
+            if times[k + 1] > tm and end[k, i, 2] >= 0.95 * alt:
+                t_up = float(times[k + 1])
+                break
+        st.stream_from[i] = t_up
+        if link is None:
+            return
+
+        async def go() -> None:
+            await link.arm([uav])
+            await link.takeoff([uav], alt, max(t_up - tm, 0.5))
+
+        self._command(go(), f"join take-off {uav}")
+
+    # -- measurements -----------------------------------------------------------------------
+
+    def _measure(
+        self, tm: float, pos: FloatArray, ref: FloatArray, flying: BoolArray, stream: BoolArray
+    ) -> None:
+        idx = np.flatnonzero(flying & np.all(np.isfinite(pos), axis=1))
+        if len(idx) >= 2:
+            d, a, b = _min_pair(pos[idx])
+            if d < self._min_sep:
+                self._min_sep = d
+                self._min_sep_at = (tm, self.ids[idx[a]], self.ids[idx[b]])
+        if stream.any():
+            err = np.linalg.norm(pos - ref, axis=1)
+            err = np.where(stream & np.isfinite(err), err, 0.0)
+            worse = err > self._dev
+            self._dev[worse] = err[worse]
+            self._dev_t[worse] = tm
+
+    def _windows(self, tm: float, pos: FloatArray, flying: BoolArray) -> None:
+        if not self._open:
+            return
+        still: list[tuple[PhaseRecord, FloatArray]] = []
+        for record, goal in self._open:
+            if tm < record.t0:
+                still.append((record, goal))
+                continue
+            idx = np.flatnonzero(flying)
+            err = np.linalg.norm(pos[idx] - goal[idx], axis=1) if len(idx) else np.zeros(0)
+            if np.all(err <= self.window_tol):
+                record.reached = tm
+                record.met = (
+                    None
+                    if record.limit is None
+                    else tm - record.t0 <= record.limit + (self.ticker.period)
+                )
+                continue
+            if record.limit is not None and tm - record.t0 > record.limit + self.ticker.period:
+                record.met = False
+                worst = self.ids[idx[int(np.argmax(err))]]
+                self._emit(
+                    Event(
+                        tm,
+                        "window_missed",
+                        worst,
+                        {"phase": record.name, "limit": record.limit, "error": float(err.max())},
+                    )
+                )
+                continue
+            still.append((record, goal))
+        self._open = still
+
+    def _done(self, tm: float, pos: FloatArray, status: NDArray[Any], flying: BoolArray) -> bool:
+        st = self._st
+        landing_started = self._land_all_at is not None or self._is_final(self._phase)
+        if not landing_started:
+            return False
+        on_ground = np.isin(status, _GROUND_CODES) | (np.nan_to_num(pos[:, 2], nan=1.0) < GROUND_Z)
+        waiting = flying & st.landing & ~on_ground
+        end_plan = self._land_all_at if self._land_all_at is not None else self.plan.makespan
+        if self._land_all_at is not None:
+            end_plan += self._land_time()
+        if not waiting.any() and (tm >= self.plan.makespan or self._land_all_at is not None):
+            self._touchdown = tm
+            self._completed = True
+            self._emit(Event(tm, "landed", detail={"uavs": int(flying.sum())}))
+            return True
+        if tm >= end_plan + self.land_grace:
+            self._emit(
+                Event(
+                    tm,
+                    "landing_timeout",
+                    detail={"airborne": [self.ids[i] for i in np.flatnonzero(waiting)]},
+                )
+            )
+            return True
+        return False
+
+
+def _min_pair(p: FloatArray) -> tuple[float, int, int]:
+    """Minimum pairwise distance of the rows of p and the pair (i < j)."""
+    n = len(p)
+    if n <= 200:
+        d = pdist(p)
+        k = int(np.argmin(d))
+        # invert the condensed index k -> (i, j)
+        i = int(n - 2 - np.floor(np.sqrt(-8 * k + 4 * n * (n - 1) - 7) / 2.0 - 0.5))
+        j = int(k + i + 1 - n * (n - 1) // 2 + (n - i) * ((n - i) - 1) // 2)
+        return float(d[k]), i, j
+    tree = cKDTree(p)
+    dist, nn = tree.query(p, k=2)
+    i = int(np.argmin(dist[:, 1]))
+    j = int(nn[i, 1])
+    return float(dist[i, 1]), min(i, j), max(i, j)
