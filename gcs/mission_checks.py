@@ -122,13 +122,14 @@ class _Checker:
         return replace(f, center=(cx, cy))
 
     # -- kinematics ----------------------------------------------------------------------------
-    def leg(self, path: str, dist: float, what: str) -> None:
+    def leg(self, path: str, dist: float, where: str, lead: str = "") -> None:
+        """Refuse a straight leg of ``dist`` metres that the leg limit does not allow."""
         limit = self.spec.timing.leg
         if self.kin.duration(dist) > limit + 1e-9:
             raise self.fail(
                 path,
-                f"{what} is {dist:.2f} m, more than the {reach(self.kin, limit):.2f} m that "
-                f"{_kin_text(self.kin)} allow within the {limit:g} s leg limit (timing.leg)",
+                f"{lead}is {dist:.2f} m {where}, more than the {reach(self.kin, limit):.2f} m "
+                f"that {_kin_text(self.kin)} allow within the {limit:g} s leg limit (timing.leg)",
             )
 
 
@@ -234,7 +235,7 @@ def _forming(c: _Checker, f: FormationSpec) -> None:
         if spec.on_ground(float(p[2])):
             p[2] = f.altitude
         d = float(np.min(np.linalg.norm(slots - p, axis=1)))
-        c.leg(f"fleet[{i}].start", d, f"the way of {u.id} to its nearest slot of the {f.kind}")
+        c.leg(f"fleet[{i}].start", d, f"from the nearest slot of the {f.kind}", f"of {u.id} ")
 
 
 def _navigation(c: _Checker, task: Navigation, f: FormationSpec) -> None:
@@ -246,11 +247,11 @@ def _navigation(c: _Checker, task: Navigation, f: FormationSpec) -> None:
         c.altitude(path, alt)
         c.fit(path, f, n, (x, y))
         here = np.array([x, y, alt])
-        c.leg(path, float(np.linalg.norm(here - prev)), "the leg to this landmark")
+        c.leg(path, float(np.linalg.norm(here - prev)), "from the previous point")
         prev = here
     if task.return_home:
         home = np.array([*f.center, f.altitude])  # type: ignore[misc]
-        c.leg("navigation.return", float(np.linalg.norm(home - prev)), "the way back to the start")
+        c.leg("navigation.return", float(np.linalg.norm(home - prev)), "from the start point")
 
 
 def _switch(c: _Checker, task: FormationSwitch, f: FormationSpec) -> FormationSwitch:
@@ -316,7 +317,7 @@ def _rotation(c: _Checker, task: Rotation, f: FormationSpec) -> None:
     n = c.spec.n
     c.circle_fit("rotation.point", f, n, task.point)
     d = math.dist(task.point, f.center)  # type: ignore[arg-type]
-    c.leg("rotation.point", d, "the way to the rotation point")
+    c.leg("rotation.point", d, "from the formation's first centre")
     r = formation_info(f.kind).radius(f.spacing, n)
     smooth = task.mode == "arc" and c.kin.model != "constant"
     if smooth and 4 * abs(task.angle) * r > c.kin.a_max * task.duration**2 + 1e-12:
