@@ -87,7 +87,6 @@ class Commander:
         self.hl_enabled = hl_enabled  # mirrors the commander.enHighLevel parameter
         self.hl_disabled = False  # planner disabled by a streamed setpoint
         self.hl_end = -math.inf  # time the current HL trajectory ends
-        self.hl_target: np.ndarray | None = None
         self.last_setpoint = -math.inf  # time of the last streamed setpoint
         self.setpoint_valid_until = math.inf  # shortened by notify_setpoint_stop
         self.stabilized = False
@@ -316,7 +315,6 @@ class Commander:
             target = np.array(w.pos[i], dtype=float)
             target[2] = height
             w.go_to(i, target, duration)
-        self.hl_target = None
         self.hl_end = now + duration
         self.last_setpoint = -math.inf
         return 0
@@ -330,13 +328,11 @@ class Commander:
         if not self._hl_takes_effect() or not self.airborne():
             return 0
         w, i = self.world, self.i
-        if rel:
-            base = self.hl_target if self.hl_target is not None else np.array(w.pos[i])
-            target = base + target
+        if rel:  # relative to the current reference, here the current position
+            target = np.array(w.pos[i], dtype=float) + target
         self.hl_disabled = False
         self.priority = PRIORITY_HIGHLEVEL
         w.go_to(i, target, dur)
-        self.hl_target = target
         self.hl_end = now + dur
         self.last_setpoint = -math.inf
         return 0

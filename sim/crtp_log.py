@@ -99,10 +99,10 @@ class LogService:
     def _add_ops(self, cmd: int, blk: int, raw: bytes) -> int:
         v2 = cmd in (CREATE_V2, APPEND_V2)
         width = 3 if v2 else 2
-        if len(raw) % width:
-            raise MalformedPacket(f"log block {blk}: operations are not {width}-byte records")
+        # Whole records only, as the firmware: cflib leaves a stray type byte at the end of a
+        # full create packet and sends that variable again in the append packet.
         ops: list[tuple[int, str]] = []
-        for k in range(0, len(raw), width):
+        for k in range(0, len(raw) - width + 1, width):
             fetch = raw[k] & 0x0F
             var = struct.unpack("<H", raw[k + 1 : k + 3])[0] if v2 else raw[k + 1]
             if var >= len(self.toc) or fetch not in LOG_TYPES:
