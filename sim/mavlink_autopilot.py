@@ -1,0 +1,330 @@
+"""The flight logic of one simulated MAVLink multicopter: modes, arming, setpoints, failsafes.
+
+It behaves like PX4 (or ArduPilot Copter) where a ground station can tell, on top of the vehicle
+dynamics of ``sim.world.World`` (ENU); everything the vehicle says is NED in its local frame,
+whose origin is ``local_origin`` (world ENU) and whose geodetic reference is ``geo``.
+
+PX4: arming on the ground only; disarm in the air denied unless forced (21196); NAV_TAKEOFF
+climbs to param 7 (AMSL) or MIS_TAKEOFF_ALT, then Hold (LOITER); OFFBOARD only while setpoints
+stream (TEMPORARILY_REJECTED otherwise), COM_OF_LOSS_T without one -> COM_OBL_ACT (Hold by
+default here); auto-disarm COM_DISARM_LAND after touchdown and COM_DISARM_PRFLT without take-off.
+ArduPilot: take-off only in GUIDED and armed, to param 7 metres above home; GUIDED holds its
+last position target, velocity targets expire after GUID_TIMEOUT; auto-disarm after DISARM_DELAY
+on the ground, 1 s after a LAND touchdown.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from gcs.links.mavlink_codec import MAVLinkMessage, mavlink
+from gcs.links.mavlink_frames import GeoOrigin, ned_to_enu, yaw_ned_to_enu
+from gcs.links.mavlink_modes import (
+    AUTOPILOT_ID,
+    MODE_FLAG_ARMED,
+    MODE_FLAG_AUTO,
+    MODE_FLAG_CUSTOM,
+    MODE_FLAG_GUIDED,
+    MODE_FLAG_STABILIZE,
+    Flavour,
+    custom_mode,
+    mode_name,
+)
+from sim.dynamics import S_FLYING, S_LANDED, S_LANDING, S_TAKEOFF, Mode
+from sim.mavlink_params import ParamStore
+from sim.world import World
+
+log = logging.getLogger(__name__)
+
+Send = Callable[[MAVLinkMessage], None]
+
+# type_mask bits (POSITION_TARGET_TYPEMASK): set = ignore
+_IGNORE_POS = 1 | 2 | 4
+_IGNORE_VEL = 8 | 16 | 32
+_IGNORE_YAW = 1024
+_FRAMES = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+           mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)  # fmt: skip
+
+
+class Autopilot:
+    def __init__(
+        self,
+        sysid: int,
+        index: int,
+        flavour: Flavour,
+        world: World,
+        geo: GeoOrigin,
+        local_origin: np.ndarray,
+        send: Send,
+    ) -> None:
+        self.sysid = sysid
+        self.i = index
+        self.flavour = flavour
+        self.world = world
+        self.geo = geo
+        self.origin = np.asarray(local_origin, dtype=float)
+        self.home = np.array(world.pos[index], dtype=float)  # world ENU of the launch point
+        self.send = send
+        self.params = ParamStore(flavour, sysid)
+        self.mode = custom_mode(flavour, "LOITER" if flavour is Flavour.PX4 else "STABILIZE")
+        self.silent = False  # link down: no output, input ignored
+        self.last_sp_t = -math.inf  # sim time of the last SET_POSITION_TARGET_LOCAL_NED
+        self.sp_velocity_only = False
+        self.armed_t = -math.inf
+        self.landed_t = -math.inf
+        self.took_off = False
+        self.rtl_phase = ""
+        self.speed_limit: float | None = None
+        self.counts: dict[str, int] = {"setpoints": 0, "setpoints_applied": 0, "commands": 0}
+
+    # ---------------------------------------------------------------- state views
+    @property
+    def t(self) -> float:
+        return self.world.t
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.world.armed[self.i])
+
+    @property
+    def alive(self) -> bool:
+        return bool(self.world.alive[self.i])
+
+    @property
+    def on_ground(self) -> bool:
+        return int(self.world.mode[self.i]) == Mode.GROUND
+
+    def is_mode(self, name: str) -> bool:
+        return self.mode_text == name
+
+    @property
+    def mode_text(self) -> str:
+        return mode_name(self.flavour, self.mode)
+
+    def world_from_ned(self, ned: tuple[float, float, float]) -> np.ndarray:
+        return self.origin + np.array(ned_to_enu(ned))
+
+    def local_enu(self) -> np.ndarray:
+        return np.asarray(self.world.pos[self.i]) - self.origin
+
+    def landed_state(self) -> int:
+        status = int(self.world.status_codes()[self.i])
+        if status == S_TAKEOFF:
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
+        if status == S_LANDING:
+            return mavlink.MAV_LANDED_STATE_LANDING
+        if self.on_ground:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
+    def heartbeat(self) -> MAVLinkMessage:
+        base = MODE_FLAG_CUSTOM | MODE_FLAG_STABILIZE
+        name = self.mode_text
+        if name in ("OFFBOARD", "GUIDED", "LOITER", "TAKEOFF", "LAND", "RTL", "BRAKE", "AUTO"):
+            base |= MODE_FLAG_GUIDED
+        if name in ("LOITER", "TAKEOFF", "LAND", "RTL", "MISSION", "AUTO"):
+            base |= MODE_FLAG_AUTO
+        if self.armed:
+            base |= MODE_FLAG_ARMED
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        if not self.on_ground and not self.armed:
+            status = mavlink.MAV_STATE_EMERGENCY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, AUTOPILOT_ID[self.flavour], base, self.mode, status, 3
+        )
+
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        self.send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    # ---------------------------------------------------------------- mode changes
+    def set_mode(self, name: str) -> None:
+        new = custom_mode(self.flavour, name)
+        if new != self.mode:
+            log.debug("system %d: %s -> %s", self.sysid, self.mode_text, name)
+        self.mode = new
+        if name != "RTL":
+            self.rtl_phase = ""
+
+    def hold_here(self, name: str) -> None:
+        if not self.on_ground:
+            self.world.hover(self.i)
+        self.set_mode(name)
+
+    def default_hold(self) -> str:
+        return "LOITER" if self.flavour is Flavour.PX4 else "BRAKE"
+
+    def takeoff_to(self, z: float) -> None:
+        """Climb vertically (from the ground or in the air) to world height z."""
+        climb = z - float(self.world.pos[self.i, 2])
+        if self.flavour is Flavour.PX4:
+            speed = self.params["MPC_TKO_SPEED"]
+        else:
+            speed = self.params["WPNAV_SPEED_UP"] / 100.0
+        duration = max(
+            abs(climb) / max(speed, 0.05), float(self.world.params.goto_duration(abs(climb)))
+        )
+        self.world.takeoff(self.i, z, max(duration, 0.1))
+        self.took_off = True
+
+    def land_here(self) -> None:
+        if not self.on_ground:
+            if self.flavour is Flavour.PX4:
+                speed = self.params["MPC_LAND_SPEED"]
+            else:
+                speed = self.params["LAND_SPEED"] / 100.0
+            z = float(self.world.pos[self.i, 2])
+            self.world.land(self.i, max(z / max(speed, 0.05), 0.1))
+        self.set_mode("LAND")
+
+    def go_to(self, target: np.ndarray) -> None:
+        dist = float(np.linalg.norm(target - self.world.pos[self.i]))
+        duration = float(self.world.params.goto_duration(dist))
+        limit = self.speed_limit or (
+            self.params["MPC_XY_VEL_MAX"]
+            if self.flavour is Flavour.PX4
+            else self.params["WPNAV_SPEED"] / 100.0
+        )
+        duration = max(duration, 1.875 * dist / max(limit, 0.05), 0.1)
+        self.world.go_to(self.i, target, duration)
+
+    def start_rtl(self) -> None:
+        self.set_mode("RTL")
+        if self.on_ground:
+            return
+        self.rtl_phase = "climb"
+        alt = (
+            self.params["RTL_RETURN_ALT"]
+            if self.flavour is Flavour.PX4
+            else (self.params["RTL_ALT"] / 100.0)
+        )
+        pos = np.array(self.world.pos[self.i], dtype=float)
+        pos[2] = max(pos[2], self.home[2] + alt)
+        self.go_to(pos)
+
+    # ---------------------------------------------------------------- setpoints
+    def on_setpoint(self, msg: Any) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED addressed to this vehicle."""
+        self.counts["setpoints"] += 1
+        frame = msg.coordinate_frame
+        if frame not in _FRAMES:
+            return
+        mask = msg.type_mask
+        use_pos = (mask & _IGNORE_POS) != _IGNORE_POS
+        use_vel = (mask & _IGNORE_VEL) != _IGNORE_VEL
+        if not (use_pos or use_vel):
+            return
+        self.last_sp_t = self.t
+        self.sp_velocity_only = not use_pos
+        offboard = "OFFBOARD" if self.flavour is Flavour.PX4 else "GUIDED"
+        if not self.is_mode(offboard) or not self.alive:
+            return
+        w = self.world
+        yaw_now = float(w.yaw[self.i])
+        body = frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED)
+        vel = np.array(ned_to_enu((msg.vx, msg.vy, msg.vz))) if use_vel else np.zeros(3)
+        if body:  # body axes: forward/right/down rotated by the current heading
+            c, s = math.cos(yaw_now), math.sin(yaw_now)
+            fwd, right = vel[1], vel[0]  # ned_to_enu swapped them: x_body -> vel[1]
+            vel = np.array([c * fwd + s * right, s * fwd - c * right, vel[2]])
+        yaw = yaw_now if mask & _IGNORE_YAW else yaw_ned_to_enu(msg.yaw)
+        if use_pos:
+            ned = np.array([msg.x, msg.y, msg.z], dtype=float)
+            ignored = [(mask >> k) & 1 == 1 for k in range(3)]
+            if frame == mavlink.MAV_FRAME_LOCAL_NED:
+                target = self.world_from_ned(tuple(ned))  # type: ignore[arg-type]
+            else:
+                target = np.asarray(w.pos[self.i]) + np.array(ned_to_enu(tuple(ned)))  # type: ignore[arg-type]
+            here = np.asarray(w.pos[self.i])
+            enu_axis = (1, 0, 2)  # NED x, y, z -> ENU y, x, z
+            for k in range(3):
+                if ignored[k]:
+                    target[enu_axis[k]] = here[enu_axis[k]]
+            if not (np.all(np.isfinite(target)) and np.all(np.isfinite(vel))):
+                return
+            w.set_position(self.i, target, vel, yaw)
+        else:
+            if not np.all(np.isfinite(vel)):
+                return
+            w.set_velocity(self.i, vel, yaw)
+        self.counts["setpoints_applied"] += 1
+
+    def offboard_allowed(self) -> bool:
+        """PX4 enters OFFBOARD only while setpoints stream (last one younger than 0.5 s)."""
+        return self.t - self.last_sp_t <= max(0.5, self.params["COM_OF_LOSS_T"])
+
+    # ---------------------------------------------------------------- periodic logic
+    def tick(self) -> None:
+        if not self.alive:
+            return
+        t = self.t
+        status = int(self.world.status_codes()[self.i])
+        p = self.params
+        armed = self.armed
+        # take-off complete -> Hold (PX4); ArduPilot stays in GUIDED at the altitude
+        if self.is_mode("TAKEOFF") and status == S_FLYING and self.flavour is Flavour.PX4:
+            self.set_mode("LOITER")
+        # offboard / guided setpoint loss
+        if self.flavour is Flavour.PX4 and self.is_mode("OFFBOARD"):
+            if t - self.last_sp_t > p["COM_OF_LOSS_T"] and not self.on_ground:
+                action = int(p["COM_OBL_ACT"])
+                self.statustext("Offboard lost: failsafe", mavlink.MAV_SEVERITY_WARNING)
+                if action == 0:
+                    self.land_here()
+                elif action == 2:
+                    self.start_rtl()
+                else:
+                    self.hold_here("LOITER")
+        elif (
+            self.flavour is Flavour.ARDUPILOT
+            and self.is_mode("GUIDED")
+            and self.sp_velocity_only
+            and t - self.last_sp_t > p["GUID_TIMEOUT"]
+        ):
+            self.sp_velocity_only = False
+            if not self.on_ground:
+                self.world.hover(self.i)
+        # RTL phases: climb -> return -> land
+        arrived = status == S_FLYING and int(self.world.mode[self.i]) != Mode.TRAJECTORY
+        if self.is_mode("RTL") and self.rtl_phase and arrived:
+            if self.rtl_phase == "climb":
+                self.rtl_phase = "return"
+                target = np.array([self.home[0], self.home[1], self.world.pos[self.i, 2]])
+                self.go_to(target)
+            elif self.rtl_phase == "return":
+                self.rtl_phase = ""
+                self.land_here()
+                self.set_mode("RTL")
+        # auto-disarm
+        if armed and self.on_ground:
+            if status == S_LANDED:
+                if self.landed_t == -math.inf:
+                    self.landed_t = t
+                delay = p["COM_DISARM_LAND"] if self.flavour is Flavour.PX4 else 1.0
+                if t - self.landed_t >= delay:
+                    self.disarm("landed")
+            else:
+                delay = p["COM_DISARM_PRFLT"] if self.flavour is Flavour.PX4 else p["DISARM_DELAY"]
+                if delay > 0 and t - self.armed_t >= delay:
+                    self.disarm("no take-off")
+        else:
+            self.landed_t = -math.inf
+
+    def arm(self) -> None:
+        self.world.arm(self.i)
+        self.armed_t = self.t
+        self.landed_t = -math.inf
+        self.took_off = False
+
+    def disarm(self, reason: str) -> None:
+        self.world.disarm(self.i)
+        self.statustext(f"Disarmed: {reason}")
+        if self.flavour is Flavour.PX4 and self.is_mode("OFFBOARD"):
+            self.set_mode("LOITER")
+
+
+__all__ = ["Autopilot"]

@@ -1,0 +1,155 @@
+"""UDP endpoints of simulated MAVLink vehicles, addressed like PX4's multi-vehicle SITL.
+
+Each socket serves one vehicle (the default) or a group. A vehicle sends everything to its fixed
+destinations (the GCS port, 14550, and its API port 14540 + system id) and to every peer that
+sent it valid MAVLink in the last ``peer_ttl`` seconds (a ``udpout`` station, MAVSDK ...), as
+PX4 learns its partner's address. Frames are cut by header, decoded per source address, and
+verified against the group's signing state when a key is set (unsigned and forged frames are
+dropped and counted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.links.mavlink_codec import Decoder, Frame, MAVLinkMessage, make_signing, split_frames
+
+log = logging.getLogger(__name__)
+
+Addr = tuple[Any, ...]
+
+
+@dataclass
+class NetStats:
+    rx_datagrams: int = 0
+    rx_frames: int = 0
+    rx_ignored: int = 0  # frames of types the simulator does not handle
+    rx_rejected: int = 0  # bad CRC, unsigned or forged when signing, undecodable
+    bad_datagrams: int = 0  # datagrams with bytes that are no MAVLink frame
+    tx_datagrams: int = 0
+    tx_errors: int = 0
+    rejected_by_reason: dict[str, int] = field(default_factory=dict)
+
+
+Dispatch = Callable[["VehicleSocket", MAVLinkMessage, Frame, Addr], None]
+
+
+class VehicleSocket(asyncio.DatagramProtocol):
+    """One bound UDP socket for the vehicles ``members`` (keys of the simulator)."""
+
+    def __init__(
+        self,
+        members: list[int],
+        destinations: dict[int, list[Addr]],
+        handled: frozenset[int],
+        dispatch: Dispatch,
+        stats: NetStats,
+        key: bytes | None = None,
+        peer_ttl: float = 10.0,
+    ) -> None:
+        self.members = members
+        self.destinations = destinations
+        self._handled = handled
+        self._dispatch = dispatch
+        self.stats = stats
+        self._signing = make_signing(key)
+        self._decoders: dict[Addr, Decoder] = {}
+        self._peers: dict[Addr, float] = {}
+        self._peer_ttl = peer_ttl
+        self._cache: dict[int, tuple[Addr, ...]] = {}
+        self.transport: asyncio.DatagramTransport | None = None
+        self.address: Addr = ()
+
+    @classmethod
+    async def bind(cls, host: str, port: int, **kw: Any) -> VehicleSocket:
+        loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)
+            sock.bind((host, port))
+            sock.setblocking(False)
+        except OSError as exc:
+            sock.close()
+            raise OSError(f"cannot bind a vehicle socket on {host}:{port}: {exc.strerror}") from exc
+        proto = cls(**kw)
+        await loop.create_datagram_endpoint(lambda: proto, sock=sock)
+        proto.address = tuple(sock.getsockname())
+        return proto
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def error_received(self, exc: Exception) -> None:
+        self.stats.tx_errors += 1
+
+    def datagram_received(self, data: bytes, addr: Addr) -> None:
+        stats = self.stats
+        stats.rx_datagrams += 1
+        frames, bad, _ = split_frames(data)
+        if bad:
+            stats.bad_datagrams += 1
+        if not frames:
+            return
+        decoder = self._decoders.get(addr)
+        if decoder is None:
+            if len(self._decoders) > 1024:  # a flood of sources: forget the old ones
+                self._decoders.clear()
+            decoder = self._decoders[addr] = Decoder(self._signing)
+        learned = False
+        for frame in frames:
+            stats.rx_frames += 1
+            if frame.msgid not in self._handled:
+                stats.rx_ignored += 1
+                continue
+            msg = decoder.decode(frame)
+            if msg is None:
+                stats.rx_rejected += 1
+                reason = decoder.last_error.split(" in ")[0][:40] or "unknown message"
+                stats.rejected_by_reason[reason] = stats.rejected_by_reason.get(reason, 0) + 1
+                continue
+            if not learned:
+                if addr not in self._peers:
+                    self._cache.clear()
+                self._peers[addr] = time.monotonic()
+                learned = True
+            self._dispatch(self, msg, frame, addr)
+
+    def send(self, k: int, data: bytes) -> None:
+        tr = self.transport
+        if tr is None:
+            return
+        dests = self._cache.get(k)
+        if dests is None:
+            both = (*self.destinations.get(k, []), *self._peers)
+            dests = self._cache[k] = tuple(dict.fromkeys(both))
+        stats = self.stats
+        for dest in dests:
+            try:
+                tr.sendto(data, dest)
+                stats.tx_datagrams += 1
+            except OSError:
+                stats.tx_errors += 1
+
+    def maintain(self) -> None:
+        """Forget peers silent for longer than peer_ttl (call about once a second)."""
+        now = time.monotonic()
+        stale = [a for a, seen in self._peers.items() if now - seen > self._peer_ttl]
+        for a in stale:
+            del self._peers[a]
+        if stale:
+            self._cache.clear()
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+            self.transport = None
+
+
+__all__ = ["NetStats", "VehicleSocket"]
