@@ -110,6 +110,16 @@ class LoopResult:
 
 
 @dataclass
+class _Window:
+    """An open time window: the phase, its goal, which UAVs it moves, altitude only or not."""
+
+    record: PhaseRecord
+    goal: FloatArray
+    movers: BoolArray | None
+    z_only: bool
+
+
+@dataclass
 class _State:
     """Per-UAV runtime flags, plan order."""
 
@@ -183,7 +193,7 @@ class ControlLoop:
         self._phase: Any = None
         self._prev_member: BoolArray | None = None
         self._records: list[PhaseRecord] = []
-        self._open: list[tuple[PhaseRecord, FloatArray]] = []
+        self._open: list[_Window] = []
         self._failsafe: str | None = None
         self._land_all_at: float | None = None
         self._land_requested: str | None = None
@@ -302,7 +312,9 @@ class ControlLoop:
 
         events: list[Event] = []
         if self.removal is not None:
-            events += self.removal.update(tm, pos, stamp, ref_pos, stream)
+            # watched: streaming UAVs and those landing (a jump or silence is a removal too)
+            watch = self._in_swarm(member) & present & (tm >= st.stream_from)
+            events += self.removal.update(tm, pos, stamp, ref_pos, watch)
         if self.health is not None:
             events += self.health.update(tm, battery, present, self._in_swarm(member))
         if events and self._handle(events, tm, pos, present):
@@ -400,7 +412,9 @@ class ControlLoop:
         record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
         self._records.append(record)
         goal, _ = self.plan.sample(float(phase.t1))
-        self._open.append((record, goal))
+        vertical = phase.kind in ("takeoff", "land")
+        movers = self._phase_uavs(phase, tm) if vertical else None
+        self._open.append(_Window(record, goal, movers, vertical))
         if self._land_all_at is not None:
             return
         if phase.kind == "takeoff":
@@ -489,10 +503,7 @@ class ControlLoop:
         todo = st.launched & ~st.passive & ~st.landing
         st.landing[:] = True
         self._land([self.ids[i] for i in np.flatnonzero(todo)], self._land_time())
-        for record, _ in self._open:
-            if record.met is None and record.reached is None:
-                record.met = None
-        self._open.clear()
+        self._open.clear()  # windows interrupted by the landing stay undecided
 
     def _command(self, coro: Coroutine[Any, Any, None], what: str) -> None:
         async def run() -> None:
@@ -596,10 +607,7 @@ class ControlLoop:
                 },
             )
         )
-        for record, _ in self._open:
-            if record.reached is None:
-                record.met = None
-        self._open.clear()
+        self._open.clear()  # windows interrupted by the re-plan stay undecided
         self._phase_key = None
         self._phases(tm)
         return True
@@ -691,24 +699,31 @@ class ControlLoop:
             self._dev_t[worse] = tm
 
     def _windows(self, tm: float, pos: FloatArray, flying: BoolArray) -> None:
+        """Close the time window of each open phase once its goal is reached (or too late).
+
+        The goal is the plan's position at the phase end, within ``window_tol``; take-off and
+        landing phases only check the altitude of the UAVs they move.
+        """
         if not self._open:
             return
-        still: list[tuple[PhaseRecord, FloatArray]] = []
-        for record, goal in self._open:
+        still: list[_Window] = []
+        for w in self._open:
+            record = w.record
             if tm < record.t0:
-                still.append((record, goal))
+                still.append(w)
                 continue
-            idx = np.flatnonzero(flying)
-            err = np.linalg.norm(pos[idx] - goal[idx], axis=1) if len(idx) else np.zeros(0)
+            sel = flying if w.movers is None else flying & w.movers
+            idx = np.flatnonzero(sel)
+            if w.z_only:
+                err = np.abs(pos[idx, 2] - w.goal[idx, 2])
+            else:
+                err = np.linalg.norm(pos[idx] - w.goal[idx], axis=1)
+            late = tm - record.t0 > (record.limit or 0.0) + self.ticker.period
             if np.all(err <= self.window_tol):
                 record.reached = tm
-                record.met = (
-                    None
-                    if record.limit is None
-                    else tm - record.t0 <= record.limit + (self.ticker.period)
-                )
+                record.met = None if record.limit is None else not late
                 continue
-            if record.limit is not None and tm - record.t0 > record.limit + self.ticker.period:
+            if record.limit is not None and late:
                 record.met = False
                 worst = self.ids[idx[int(np.argmax(err))]]
                 self._emit(
@@ -720,7 +735,7 @@ class ControlLoop:
                     )
                 )
                 continue
-            still.append((record, goal))
+            still.append(w)
         self._open = still
 
     def _done(self, tm: float, pos: FloatArray, status: NDArray[Any], flying: BoolArray) -> bool:

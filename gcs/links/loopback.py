@@ -2,7 +2,8 @@
 
 URI: ``sim://`` with optional query options, e.g. ``sim://?rate=100&noise=0.003&n=5``:
 
-``rate``       rate of the link's task in Hz (default 100): world advance and telemetry checks
+``rate``       rate of the link's task in Hz (default: the telemetry rate): world advance and
+               telemetry
 ``dt``         the world's internal physics step in seconds (default 0.01)
 ``telemetry``  telemetry rate in Hz (default ``LinkOptions.telemetry_hz``)
 ``noise``      position-estimate noise std in metres (default the vehicle model's)
@@ -94,10 +95,10 @@ class LoopbackLink(Link):
         super().__init__(uri, clock, options)
         self.query = parse_sim_uri(uri)
         opts = self.options
-        self.rate: float = self.query.get("rate", 100.0)
         self.telemetry_hz: float = self.query.get("telemetry", opts.telemetry_hz)
         if not (math.isfinite(self.telemetry_hz) and self.telemetry_hz > 0):
             raise ValueError(f"telemetry rate of {uri!r} must be positive, got {self.telemetry_hz}")
+        self.rate: float = self.query.get("rate", self.telemetry_hz)
         if opts.starts is not None:
             starts = np.asarray(opts.starts, dtype=float)
             if starts.ndim != 2 or starts.shape[1] != 3:

@@ -1,0 +1,541 @@
+"""The mission runner: links up, plan from live positions, fly the control loop, land, report.
+
+``fly(spec, link_uris, clock, log_dir, seed)`` builds the links through the registry, connects
+them concurrently, waits until every vehicle of the mission's fleet reports, plans from the
+live positions, flies the plan with a ``ControlLoop`` (monitors, Tra-Coll, flight log), injects
+the mission's simulator ``faults`` at their times into ``sim://`` links, and returns a
+``FlightReport``. Cancelling it (Ctrl-C) lands every vehicle before the links close.
+``run_mission`` does the same over a ``Fleet`` whose links are already connected (the daemon's
+case). Library code: nothing is printed; progress goes to ``on_event``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.clock import Clock
+from gcs.control import ControlLoop, LoopResult, PhaseRecord
+from gcs.fleet import Fleet
+from gcs.links.base import Link, LinkError, LinkOptions
+from gcs.links.registry import open_link
+from gcs.recorder import Recorder, to_jsonable
+from gcs.types import Event, Vec3
+
+log = logging.getLogger(__name__)
+
+DEFAULT_LINK = "sim://"
+GROUND_TOLERANCE = 0.05  # m: a vehicle this close to the floor is on the ground
+
+
+class FlightError(RuntimeError):
+    """The flight could not start (links, fleet, plan): one sentence naming the problem."""
+
+
+@dataclass
+class FlightReport:
+    """Planned vs flown: times, separation, deviation, events, and whether the mission passed."""
+
+    mission: str
+    mission_type: str
+    uavs: tuple[str, ...]
+    planned_time: float  # makespan of the plan flown from the start
+    final_planned_time: float  # makespan after run-time re-plans
+    flown_time: float | None  # mission time the last UAV landed (None: never confirmed)
+    safety: float
+    min_separation: float
+    min_separation_at: tuple[float, str, str] | None
+    sm: float
+    max_deviation: float
+    max_deviation_at: tuple[float, str] | None
+    deviation_by_uav: dict[str, float]
+    phases: list[PhaseRecord]
+    events: list[Event]
+    removed: list[str]
+    joined: list[str]
+    failsafe: str | None
+    success: bool
+    reasons: list[str]
+    ticks: int
+    overruns: int
+    jitter_p50: float
+    jitter_p99: float
+    log_path: Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def events_of(self, kind: str) -> list[Event]:
+        return [e for e in self.events if e.kind == kind]
+
+    def to_json(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["events"] = [dataclasses.asdict(e) for e in self.events]
+        out["phases"] = [{**dataclasses.asdict(p), "flown": p.flown} for p in self.phases]
+        return to_jsonable(out, "report")  # type: ignore[no-any-return]
+
+    def summary(self) -> list[str]:
+        """The report as lines of text (for ``gcs fly``)."""
+        flown = "not confirmed" if self.flown_time is None else f"{self.flown_time:.2f} s"
+        lines = [
+            f"mission {self.mission} ({self.mission_type}, {len(self.uavs)} UAVs): "
+            + ("PASSED" if self.success else "FAILED"),
+            f"  mission time   planned {self.planned_time:.2f} s"
+            + (
+                f" (re-planned {self.final_planned_time:.2f} s)"
+                if abs(self.final_planned_time - self.planned_time) > 1e-6
+                else ""
+            )
+            + f", flown {flown}",
+        ]
+        if self.min_separation_at is not None:
+            t, a, b = self.min_separation_at
+            lines.append(
+                f"  min separation {self.min_separation:.3f} m ({a}-{b} at t = {t:.2f} s),"
+                f" safety {self.safety:g} m"
+            )
+        if self.max_deviation_at is not None:
+            t, u = self.max_deviation_at
+            lines.append(
+                f"  max deviation  {self.max_deviation:.3f} m ({u} at t = {t:.2f} s),"
+                f" sm {self.sm:g} m"
+            )
+        lines.append(
+            f"  control loop   {self.ticks} ticks, {self.overruns} overruns, jitter p50"
+            f" {self.jitter_p50 * 1e3:.2f} ms p99 {self.jitter_p99 * 1e3:.2f} ms"
+        )
+        for p in self.phases:
+            if p.limit is None and p.met is None:
+                continue
+            flown_p = "-" if p.flown is None else f"{p.flown:.2f} s"
+            verdict = {True: "ok", False: "MISSED", None: "-"}[p.met]
+            lines.append(
+                f"  window {p.name:<18} limit {p.limit if p.limit is not None else '-'}"
+                f" s, reached after {flown_p}: {verdict}"
+            )
+        notable = {
+            "removal",
+            "joined",
+            "link_lost",
+            "separation",
+            "failsafe",
+            "replan",
+            "window_missed",
+            "command_failed",
+            "land_all",
+            "landing_timeout",
+            "replan_failed",
+            "unknown_vehicle",
+            "fault",
+        }
+        for e in self.events:
+            if e.kind in notable:
+                what = e.detail.get("reason") or e.detail.get("kind") or ""
+                lines.append(f"  t = {e.t:7.2f} s  {e.kind:<14} {e.uav or ''} {what}".rstrip())
+        for r in self.reasons:
+            lines.append(f"  failure: {r}")
+        if self.log_path is not None:
+            lines.append(f"  flight log     {self.log_path}")
+        return lines
+
+
+# -- links -------------------------------------------------------------------------------------
+
+
+def _declared_count(uri: str) -> int | None:
+    """How many vehicles a URI names, when it says (``sim://?n=3``); else None."""
+    if uri.startswith("sim:"):
+        from gcs.links.loopback import parse_sim_uri
+
+        n = parse_sim_uri(uri).get("n")
+        return int(n) if n is not None else None
+    return None
+
+
+def build_links(
+    spec: Any,
+    uris: Sequence[str],
+    clock: Clock,
+    *,
+    seed: int = 0,
+    telemetry_hz: float = 50.0,
+) -> list[Link]:
+    """One adapter per URI; the mission's vehicles are split over them in file order.
+
+    A URI that declares its count (``sim://?n=3``) takes that many ids; one URI without a count
+    takes the rest. Simulator links get the mission's start positions. The joining UAV of an
+    ``add_uav`` mission is placed on a simulator link from the start, unless a fault ``add``
+    makes it appear later.
+    """
+    if not uris:
+        raise FlightError("no link URI given")
+    ids = list(spec.ids)
+    starts = {u.id: u.start for u in spec.fleet}
+    added = {f.uav for f in spec.faults if f.kind == "add"}
+    joiner = getattr(spec.task, "id", None) if spec.type == "add_uav" else None
+    if joiner is not None and joiner not in added:
+        ids.append(joiner)
+        starts[joiner] = spec.task.start
+    try:
+        counts = [_declared_count(u) for u in uris]
+    except ValueError as exc:
+        raise FlightError(str(exc)) from None
+    open_slots = [i for i, c in enumerate(counts) if c is None]
+    if len(open_slots) > 1:
+        raise FlightError(
+            "with several links, all but one must say how many vehicles they carry "
+            f"(e.g. sim://?n=3); got {list(uris)}"
+        )
+    fixed = sum(c for c in counts if c is not None)
+    if fixed > len(ids) or (not open_slots and fixed != len(ids)):
+        raise FlightError(f"the links carry {fixed} vehicles but the mission has {len(ids)}")
+    links: list[Link] = []
+    k = 0
+    for uri, count in zip(uris, counts, strict=True):
+        take = count if count is not None else len(ids) - fixed
+        mine = ids[k : k + take]
+        k += take
+        sim = uri.startswith("sim:")
+        options = LinkOptions(
+            ids=mine,
+            starts=[starts[u] for u in mine] if sim else None,
+            telemetry_hz=telemetry_hz,
+            # the mission's removal detector judges silence first; the link's verdict follows
+            lost_after=max(1.0, 2.0 * spec.monitor.telemetry_timeout),
+            seed=seed,
+        )
+        try:
+            links.append(open_link(uri, clock, options))
+        except (ValueError, ImportError) as exc:
+            raise FlightError(str(exc)) from None
+    return links
+
+
+async def connect_links(links: Sequence[Link], fleet: Fleet) -> None:
+    """Connect every link concurrently, each bounded by its connect timeout."""
+
+    async def one(link: Link) -> None:
+        try:
+            async with asyncio.timeout(link.options.connect_timeout):
+                await link.connect(fleet.sink_for(link))
+        except TimeoutError:
+            raise FlightError(
+                f"{link.uri}: no answer within {link.options.connect_timeout:g} s"
+            ) from None
+        except LinkError as exc:
+            raise FlightError(str(exc)) from None
+
+    try:
+        async with asyncio.TaskGroup() as tg:
+            for link in links:
+                tg.create_task(one(link))
+    except* FlightError as group:
+        raise group.exceptions[0] from None
+
+
+async def wait_for_fleet(fleet: Fleet, ids: Sequence[str], clock: Clock, timeout: float) -> None:
+    """Until every id has reported telemetry; FlightError naming the missing ones on timeout."""
+    deadline = clock.now() + timeout
+    while not fleet.has_telemetry(ids):
+        if clock.now() >= deadline:
+            missing = [u for u in ids if not fleet.has_telemetry([u])]
+            raise FlightError(
+                f"vehicles {', '.join(missing)} sent no telemetry within {timeout:g} s"
+            )
+        await clock.sleep(0.05)
+
+
+# -- the mission -------------------------------------------------------------------------------
+
+
+def with_seed(spec: Any, seed: int | None) -> Any:
+    """The mission with its solver seed replaced (None: unchanged)."""
+    if seed is None or seed == spec.solver.seed:
+        return spec
+    return dataclasses.replace(spec, solver=dataclasses.replace(spec.solver, seed=seed))
+
+
+def make_loop(
+    spec: Any,
+    plan: Any,
+    fleet: Fleet,
+    clock: Clock,
+    *,
+    rate: float = 50.0,
+    recorder: Recorder | None = None,
+    on_event: Callable[[Event], None] | None = None,
+) -> ControlLoop:
+    """A ControlLoop wired with the mission's monitors and re-planner."""
+    from gcs.monitor.health import HealthMonitor
+    from gcs.monitor.removal import RemovalDetector
+    from gcs.monitor.tracoll import TraColl
+    from gcs.planner.missions import replan
+
+    mon = spec.monitor
+    ids = list(plan.uav_ids)
+    removal = RemovalDetector(
+        ids, mon.cp, mon.telemetry_timeout, mon.sm, mon.deviation_time, v_max=spec.limits.v_max
+    )
+    tracoll = TraColl(
+        mon.sm,
+        spec.limits.safety,
+        spec.arena,
+        gain=1.0,
+        max_correction=0.5 * spec.limits.v_max,
+        ids=ids,
+    )
+    health = HealthMonitor(ids)
+
+    def do_replan(p: Any, t: float, live: Any, members: Sequence[str]) -> Any:
+        return replan(spec, p, t, live, members)
+
+    return ControlLoop(
+        fleet,
+        clock,
+        plan,
+        rate=rate,
+        removal=removal,
+        tracoll=tracoll,
+        health=health,
+        recorder=recorder,
+        replan=do_replan,
+        on_removal=mon.on_removal,
+        window_tol=mon.sm,
+        land_duration=spec.timing.landing,
+        on_event=on_event,
+    )
+
+
+async def _inject_faults(spec: Any, loop: ControlLoop, fleet: Fleet, clock: Clock) -> None:
+    """Apply the mission's faults at their mission times to the simulator links."""
+    from gcs.links.loopback import LoopbackLink
+
+    sims = [lk for lk in fleet.links if isinstance(lk, LoopbackLink)]
+    for fault in sorted(spec.faults, key=lambda f: f.at):
+        await clock.sleep_until(loop.t0 + fault.at)
+        if fault.kind == "add":
+            link = sims[0] if sims else None
+        else:
+            owner = fleet.link_of(fault.uav) if fault.uav in fleet else None
+            link = owner if isinstance(owner, LoopbackLink) else None
+        if link is None:
+            log.warning("fault %s on %s skipped: not on a simulator link", fault.kind, fault.uav)
+            continue
+        params = {
+            k: v
+            for k, v in (
+                ("to", fault.to),
+                ("accel", fault.accel),
+                ("duration", fault.duration),
+                ("pos", fault.pos),
+            )
+            if v is not None
+        }
+        link.inject(fault.kind, fault.uav, **params)
+        loop.note(Event(clock.now() - loop.t0, "fault", fault.uav, {"kind": fault.kind, **params}))
+
+
+def plan_summary(plan: Any) -> dict[str, Any]:
+    """The plan's JSON without the solvers' wall-clock timings (logs stay reproducible)."""
+    doc: dict[str, Any] = plan.to_json()
+    for a in doc.get("assignments", []):
+        a.pop("elapsed", None)
+    return doc
+
+
+def live_starts(spec: Any, fleet: Fleet, tol: float = 0.02) -> dict[str, Vec3]:
+    """Measured positions of the mission's vehicles, as plan starts.
+
+    Estimate noise must not put a vehicle outside the arena: a vehicle near the floor is put
+    on it, and one a little (``tol``) outside a wall is put on the wall.
+    """
+    arena = spec.arena
+    lo = np.array([arena.xmin, arena.ymin, arena.zmin])
+    hi = np.array([arena.xmax, arena.ymax, arena.zmax])
+    snap = fleet.snapshot()
+    out: dict[str, Vec3] = {}
+    for u in spec.uav_ids:
+        if u not in fleet or not fleet.has_telemetry([u]):
+            continue
+        p = snap.pos[fleet.index(u)].copy()
+        if p[2] <= arena.zmin + GROUND_TOLERANCE:
+            p[2] = arena.zmin
+        near = (p >= lo - tol) & (p <= hi + tol)
+        p = np.where(near, np.clip(p, lo, hi), p)
+        out[u] = (float(p[0]), float(p[1]), float(p[2]))
+    return out
+
+
+async def run_mission(
+    spec: Any,
+    fleet: Fleet,
+    clock: Clock,
+    *,
+    log_dir: str | Path | None = None,
+    rate: float = 50.0,
+    seed: int | None = None,
+    inject_faults: bool = True,
+    on_event: Callable[[Event], None] | None = None,
+    on_start: Callable[[ControlLoop], None] | None = None,
+    wait_timeout: float = 10.0,
+) -> FlightReport:
+    """Fly ``spec`` with the (connected) ``fleet``: plan from live positions, run, report."""
+    from gcs.planner.missions import plan as make_plan
+
+    spec = with_seed(spec, seed)
+    await wait_for_fleet(fleet, spec.ids, clock, wait_timeout)
+    live = live_starts(spec, fleet)
+    try:
+        plan = make_plan(spec, live)
+    except ValueError as exc:
+        raise FlightError(f"cannot plan from the live positions: {exc}") from None
+    if not plan.checks.ok:
+        failed = "; ".join(f"{c.name}: {c.detail}" for c in plan.checks.failed())
+        raise FlightError(f"the plan from the live positions fails its checks ({failed})")
+
+    recorder: Recorder | None = None
+    log_path: Path | None = None
+    if log_dir is not None:
+        log_path = Path(log_dir) / f"{Path(spec.source).stem or 'mission'}.jsonl"
+        recorder = Recorder(
+            log_path,
+            {
+                "mission": spec.name or Path(spec.source).stem,
+                "type": spec.type,
+                "source": spec.source,
+                "seed": spec.solver.seed,
+                "rate": rate,
+                "safety": spec.limits.safety,
+                "sm": spec.monitor.sm,
+                "arena": dataclasses.asdict(spec.arena),
+                "plan": plan_summary(plan),
+            },
+        )
+    loop = make_loop(spec, plan, fleet, clock, rate=rate, recorder=recorder, on_event=on_event)
+    try:
+        result = await _fly(spec, loop, fleet, clock, inject_faults, on_start)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return make_report(spec, result, log_path)
+
+
+async def _fly(
+    spec: Any,
+    loop: ControlLoop,
+    fleet: Fleet,
+    clock: Clock,
+    inject_faults: bool,
+    on_start: Callable[[ControlLoop], None] | None,
+) -> LoopResult:
+    async def faults() -> None:
+        await loop.started.wait()
+        await _inject_faults(spec, loop, fleet, clock)
+
+    try:
+        async with asyncio.TaskGroup() as tg:
+            run = tg.create_task(loop.run())
+            if on_start is not None:
+                on_start(loop)
+            if inject_faults and spec.faults:
+                task = tg.create_task(faults())
+                run.add_done_callback(lambda _: task.cancel())
+        return run.result()
+    except asyncio.CancelledError:
+        with contextlib.suppress(Exception):
+            await asyncio.shield(loop.land_now("cancelled"))
+        raise
+    except BaseExceptionGroup as group:
+        if len(group.exceptions) == 1:
+            raise group.exceptions[0] from None
+        raise
+
+
+def make_report(spec: Any, r: LoopResult, log_path: Path | None = None) -> FlightReport:
+    safety = float(spec.limits.safety)
+    reasons: list[str] = []
+    for p in r.phases:
+        if p.met is False:
+            reasons.append(f"time window of phase {p.name} missed (limit {p.limit:g} s)")
+    if r.min_separation < safety and r.min_separation_at is not None:
+        t, a, b = r.min_separation_at
+        reasons.append(
+            f"collision risk: {a} and {b} came {r.min_separation:.3f} m apart at t = {t:.2f} s"
+            f" (safety {safety:g} m)"
+        )
+    if r.failsafe is not None:
+        reasons.append(f"failsafe: {r.failsafe}")
+    if not r.completed:
+        reasons.append("the landing of every UAV was not confirmed")
+    for e in r.events:
+        if e.kind == "command_failed":
+            reasons.append(f"command failed: {e.detail.get('command')}: {e.detail.get('error')}")
+    stats = r.stats
+    return FlightReport(
+        mission=spec.name or Path(spec.source).stem,
+        mission_type=spec.type,
+        uavs=tuple(r.plan.uav_ids) if r.plan is not None else tuple(spec.uav_ids),
+        planned_time=r.planned_makespan,
+        final_planned_time=r.final_makespan,
+        flown_time=r.touchdown,
+        safety=safety,
+        min_separation=r.min_separation,
+        min_separation_at=r.min_separation_at,
+        sm=float(spec.monitor.sm),
+        max_deviation=r.max_deviation,
+        max_deviation_at=r.max_deviation_at,
+        deviation_by_uav=r.deviation_by_uav,
+        phases=r.phases,
+        events=r.events,
+        removed=r.removed,
+        joined=r.joined,
+        failsafe=r.failsafe,
+        success=not reasons,
+        reasons=reasons,
+        ticks=stats.ticks,
+        overruns=stats.overruns,
+        jitter_p50=stats.percentile(50),
+        jitter_p99=stats.percentile(99),
+        log_path=log_path,
+    )
+
+
+async def fly(
+    spec: Any,
+    link_uris: Sequence[str] | None,
+    clock: Clock,
+    log_dir: str | Path | None = None,
+    seed: int | None = None,
+    *,
+    rate: float = 50.0,
+    on_event: Callable[[Event], None] | None = None,
+    on_start: Callable[[ControlLoop], None] | None = None,
+) -> FlightReport:
+    """Fly a mission end to end over ``link_uris`` (default ``sim://``); see the module doc."""
+    uris = list(link_uris) if link_uris else [DEFAULT_LINK]
+    sim_seed = spec.solver.seed if seed is None else seed
+    links = build_links(spec, uris, clock, seed=sim_seed, telemetry_hz=max(rate, 20.0))
+    fleet = Fleet()
+    try:
+        await connect_links(links, fleet)
+        return await run_mission(
+            spec,
+            fleet,
+            clock,
+            log_dir=log_dir,
+            rate=rate,
+            seed=seed,
+            on_event=on_event,
+            on_start=on_start,
+            wait_timeout=max(lk.options.connect_timeout for lk in links),
+        )
+    finally:
+        for link in links:
+            with contextlib.suppress(Exception):
+                await link.close()

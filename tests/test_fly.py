@@ -1,0 +1,297 @@
+"""Mission runner and ``gcs fly``: every ready mission flies in simulated time; faults from
+mission files (carry away, kill, gust, add) behave as the file says; same seed, same log;
+cancellation and Ctrl-C land everything; bad input gets one clear sentence."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs.clock import SimClock
+from gcs.control import ControlLoop
+from gcs.flight import FlightError, FlightReport, build_links, fly
+from gcs.mission import load_mission, parse_mission
+from gcs.recorder import load_log
+from gcs.types import Event
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
+TICK = 1.0 / 50.0
+
+FLEET5 = """
+fleet:
+  - {id: u1, start: [0.5, 0.5]}
+  - {id: u2, start: [1.5, 0.5]}
+  - {id: u3, start: [2.5, 0.5]}
+  - {id: u4, start: [0.5, 1.5]}
+  - {id: u5, start: [2.5, 1.5]}
+formation: {kind: pentagon, spacing: 0.8, altitude: 1.0}
+"""
+
+
+def mission(body: str) -> Any:
+    return parse_mission(FLEET5 + body, source="test.yaml")
+
+
+def removal_mission(on_removal: str, fault: str) -> Any:
+    return mission(
+        f"""
+type: remove_uav
+name: removal
+remove_uav: {{after: 5, hold: 8}}
+monitor: {{on_removal: {on_removal}}}
+faults:
+  - {fault}
+"""
+    )
+
+
+async def run(
+    spec: Any, tmp: Path | None = None, seed: int | None = None, **kw: Any
+) -> FlightReport:
+    return await fly(spec, None, SimClock(), tmp, seed, **kw)
+
+
+def assert_passed(report: FlightReport) -> None:
+    assert report.success, report.reasons
+    assert report.flown_time is not None
+    assert report.min_separation >= report.safety
+    assert all(p.met is not False for p in report.phases)
+    assert any(p.met is True for p in report.phases)
+
+
+# -- the ready missions -----------------------------------------------------------------------
+
+
+def test_the_ready_missions_cover_every_type() -> None:
+    types = {load_mission(p).type for p in MISSIONS}
+    assert types >= {
+        "navigation",
+        "formation_switch",
+        "remove_uav",
+        "add_uav",
+        "rotation",
+        "split_merge",
+        "trajectory",
+    }
+
+
+@pytest.mark.parametrize("path", MISSIONS, ids=[p.stem for p in MISSIONS])
+async def test_ready_mission_flies_to_completion(path: Path) -> None:
+    spec = load_mission(path)
+    report = await run(spec)
+    assert_passed(report)
+    # landed at the (re-)planned mission time, at worst within the landing limit after it
+    assert report.flown_time is not None
+    planned = report.final_planned_time
+    assert planned - TICK <= report.flown_time <= planned + spec.timing.landing
+    if spec.limits.model == "trapezoid" and spec.limits.v_max <= 1.5:
+        # within the simulated vehicle's abilities (1.5 m/s) the plan is tracked within sm
+        assert report.max_deviation < spec.monitor.sm
+    for fault in spec.faults:
+        if fault.kind in ("carry_away", "kill"):
+            assert fault.uav in report.removed
+        if fault.kind == "add":
+            assert fault.uav in report.joined
+
+
+# -- faults from mission files ----------------------------------------------------------------
+
+
+async def test_carried_away_uav_is_detected_within_two_ticks_and_the_rest_hold() -> None:
+    spec = removal_mission("hold", "{at: 10.0, uav: u3, kind: carry_away, to: [3.3, 0.2, 1.0]}")
+    report = await run(spec)
+    assert_passed(report)
+    (removal,) = report.events_of("removal")
+    assert removal.uav == "u3" and removal.detail["reason"] == "jump"
+    assert 10.0 <= removal.t <= 10.0 + 2 * TICK + 1e-9
+    assert not report.events_of("replan")  # the others keep their slots
+    assert report.final_planned_time == report.planned_time
+
+
+async def test_carried_away_uav_reform_replans_for_n_minus_1(tmp_path: Path) -> None:
+    spec = removal_mission("reform", "{at: 10.0, uav: u3, kind: carry_away, to: [3.3, 0.2, 1.0]}")
+    report = await run(spec, tmp_path)
+    assert_passed(report)
+    (removal,) = report.events_of("removal")
+    assert 10.0 <= removal.t <= 10.0 + 2 * TICK + 1e-9
+    (replan,) = report.events_of("replan")
+    assert replan.t == removal.t and replan.detail["members"] == ["u1", "u2", "u4", "u5"]
+    # the four re-formed as a square (spacing 0.8) and held it: check the flown positions
+    log = load_log(report.log_path)  # type: ignore[arg-type]
+    reform = next(p for p in report.phases if p.name == "reform")
+    k = int(np.searchsorted(log.times, reform.t1 + 2.0))
+    rest = [log.index(u) for u in ("u1", "u2", "u4", "u5")]
+    p = log.pos[k, rest, :2]
+    d = np.sort(np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(4, 1)])
+    assert np.allclose(d[:4], 0.8, atol=0.05) and np.allclose(d[4:], 0.8 * np.sqrt(2), atol=0.05)
+
+
+async def test_killed_uav_is_detected_by_timeout() -> None:
+    spec = removal_mission("hold", "{at: 10.0, uav: u2, kind: kill}")
+    report = await run(spec)
+    assert_passed(report)
+    (removal,) = report.events_of("removal")
+    assert removal.uav == "u2" and removal.detail["reason"] == "timeout"
+    timeout = spec.monitor.telemetry_timeout
+    assert 10.0 + timeout - TICK <= removal.t <= 10.0 + timeout + 2 * TICK
+
+
+async def test_added_uav_joins() -> None:
+    spec = parse_mission(
+        FLEET5.replace("  - {id: u5, start: [2.5, 1.5]}\n", "").replace("pentagon", "square")
+        + """
+type: add_uav
+name: join
+add_uav: {id: u5, start: [2.6, 2.6], after: 5, hold: 8, formation: {kind: pentagon}}
+faults:
+  - {at: 3.0, uav: u5, kind: add, pos: [2.6, 2.6, 0.0]}
+""",
+        source="join.yaml",
+    )
+    events: list[Event] = []
+    report = await run(spec, on_event=events.append)
+    assert_passed(report)
+    assert report.joined == ["u5"]
+    join = next(p for p in report.phases if p.name == "join")
+    (joined,) = report.events_of("joined")
+    assert joined.t == pytest.approx(join.t0, abs=TICK)
+    assert [e.kind for e in events].index("fault") < [e.kind for e in events].index("joined")
+
+
+async def test_gust_from_the_file_is_corrected() -> None:
+    spec = mission(
+        """
+type: navigation
+name: gust
+navigation: {landmarks: [[1.6, 1.9]], hold: 6}
+timing: {first_hold: 6}
+monitor: {deviation_time: 3.0}
+faults:
+  - {at: 5.0, uav: u1, kind: gust, accel: [-4.0, -4.0, 0.0], duration: 0.7}
+"""
+    )
+    report = await run(spec)
+    assert_passed(report)
+    assert report.deviation_by_uav["u1"] == report.max_deviation
+    assert report.max_deviation_at is not None
+    t_max, who = report.max_deviation_at
+    assert who == "u1" and 5.0 < t_max < 7.0
+    assert report.max_deviation > spec.monitor.sm  # pushed out, yet the mission passed
+    assert not report.events_of("removal")
+
+
+async def test_same_seed_same_log(tmp_path: Path) -> None:
+    spec = removal_mission("reform", "{at: 7.0, uav: u3, kind: carry_away, to: [3.3, 0.2, 1.0]}")
+    one = await run(spec, tmp_path / "one", seed=5)
+    two = await run(spec, tmp_path / "two", seed=5)
+    three = await run(spec, tmp_path / "three", seed=6)
+    assert one.log_path and two.log_path and three.log_path
+    assert one.log_path.read_bytes() == two.log_path.read_bytes()
+    assert one.log_path.read_bytes() != three.log_path.read_bytes()
+
+
+# -- cancellation, Ctrl-C, bad input ----------------------------------------------------------
+
+
+async def test_cancelling_a_flight_lands_everything(tmp_path: Path) -> None:
+    spec = mission("type: navigation\nname: cancel\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
+    loops: list[ControlLoop] = []
+
+    def on_event(e: Event) -> None:
+        if e.kind == "phase_start" and e.detail["name"] == "hold_start":
+            task.cancel()
+
+    task = asyncio.get_running_loop().create_task(
+        fly(spec, None, SimClock(), tmp_path, None, on_event=on_event, on_start=loops.append)
+    )
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    (loop,) = loops
+    world = loop.fleet.links[0].world  # type: ignore[attr-defined]
+    assert all(s.value == "landing" for s in world.statuses())
+    log = load_log(tmp_path / "test.jsonl")
+    (land,) = log.events_of("land_all")
+    assert land.detail["reason"] == "cancelled"
+
+
+def test_ctrl_c_lands_before_exit(tmp_path: Path) -> None:
+    path = tmp_path / "slow.yaml"
+    path.write_text(
+        FLEET5 + "type: navigation\nname: slow\nnavigation: {landmarks: [[1.6, 1.9]]}\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gcs", "fly", str(path), "--speed", "4", "--log", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if "hold_start" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert "commanded to land" in err
+    log = load_log(tmp_path / "slow.jsonl")
+    (land,) = log.events_of("land_all")
+    assert land.detail["reason"] == "cancelled"
+    assert not log.complete or log.events_of("land_all")
+
+
+def gcs_fly(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "gcs", "fly", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+
+
+def test_cli_flies_and_reports(tmp_path: Path) -> None:
+    path = tmp_path / "nav.yaml"
+    path.write_text(FLEET5 + "type: navigation\nname: cli\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
+    out = gcs_fly(str(path), "--log", str(tmp_path), "--quiet")
+    assert out.returncode == 0, out.stderr
+    assert "PASSED" in out.stdout and "min separation" in out.stdout
+    assert (tmp_path / "nav.jsonl").exists()
+
+
+def test_cli_refuses_bad_input(tmp_path: Path) -> None:
+    path = tmp_path / "nav.yaml"
+    path.write_text(FLEET5 + "type: navigation\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
+    bad = gcs_fly(str(path), "--speed", "fast", "--log", str(tmp_path))
+    assert bad.returncode == 2 and "--speed must be realtime, max or a number" in bad.stderr
+    missing = gcs_fly(str(tmp_path / "none.yaml"))
+    assert missing.returncode == 2 and "cannot be read" in missing.stderr
+    link = gcs_fly(str(path), "--link", "sim://?warp=9", "--log", str(tmp_path))
+    assert link.returncode == 3 and "unknown option 'warp'" in link.stderr
+
+
+def test_links_split_the_fleet() -> None:
+    spec = mission("type: navigation\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
+    clock = SimClock()
+    links = build_links(spec, ["sim://?n=2", "sim://"], clock)
+    assert [list(lk.options.ids or []) for lk in links] == [["u1", "u2"], ["u3", "u4", "u5"]]
+    with pytest.raises(FlightError, match="all but one must say how many"):
+        build_links(spec, ["sim://", "sim://"], clock)
+    with pytest.raises(FlightError, match="carry 6 vehicles but the mission has 5"):
+        build_links(spec, ["sim://?n=3", "sim://?n=3"], clock)
+
+
+async def test_two_sim_links_fly_one_swarm() -> None:
+    spec = mission("type: navigation\nname: two\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
+    report = await fly(spec, ["sim://?n=2", "sim://"], SimClock(), None, None)
+    assert_passed(report)
