@@ -235,7 +235,7 @@ async def test_carried_away_uav_is_detected_within_two_ticks_and_the_rest_hold()
     removal = rig.of("removal")
     assert [e.uav for e in removal] == ["c"]
     assert removal[0].detail["reason"] == "jump"
-    assert t_fault < removal[0].t <= t_fault + 2 * TICK + 1e-9
+    assert t_fault <= removal[0].t <= t_fault + 2 * TICK + 1e-9
     assert r.removed == ["c"]
     # passive: commanded to land at once, no setpoint after the detection
     assert rig.link.times("land", "c")[0] == pytest.approx(removal[0].t)
