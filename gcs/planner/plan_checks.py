@@ -89,7 +89,8 @@ def _separation(traj: SwarmTrajectory, phases: Sequence[Phase], safety: float) -
             f"at t = {t:.2f} s)",
         )
     text = ", ".join(
-        f"{c.uav_a}-{c.uav_b} {c.distance:.3f} m at t = {c.t:.2f} s ({_phase_name(phases, c.t)})"
+        f"{c.uav_a}-{c.uav_b} {c.distance:.3f} m at t = {c.t:.2f} s "
+        f"({_phase_name(phases, float(traj.times[c.segment]))})"
         for c in hits[:MAX_LISTED]
     )
     more = "100+" if len(hits) >= 100 else str(len(hits))

@@ -1,0 +1,71 @@
+"""The ready missions in missions/: every file loads, plans feasibly and covers every type."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs.mission import MISSION_TYPES, load_mission
+from gcs.planner.formations import KINDS
+from gcs.planner.missions import plan
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+FILES = sorted(MISSIONS.glob("*.yaml"))
+
+
+def test_there_is_a_navigation_file_for_every_formation() -> None:
+    for kind in KINDS:
+        spec = load_mission(MISSIONS / f"navigation_{kind}.yaml")
+        assert spec.type == "navigation" and spec.formation.kind == kind
+
+
+def test_every_mission_type_has_a_file() -> None:
+    types = {load_mission(f).type for f in FILES}
+    assert types == set(MISSION_TYPES)
+    for name in (
+        "formation_switch", "remove_uav_hold", "remove_uav_reform", "add_uav", "rotation",
+        "split_merge_star", "trajectory_circle", "trajectory_figure8", "table6",
+    ):  # fmt: skip
+        assert (MISSIONS / f"{name}.yaml").exists(), name
+
+
+@pytest.mark.parametrize("path", FILES, ids=[f.stem for f in FILES])
+def test_ready_mission_plans_feasibly(path: Path) -> None:
+    spec = load_mission(path)
+    p = plan(spec)
+    assert p.checks.ok, [c.detail for c in p.checks.failed()]
+    assert p.phases[0].name == "takeoff" and p.phases[-1].name == "land"
+    totals = [sum(v.values()) for v in p.stage_times.values()]
+    assert p.makespan == pytest.approx(max(totals))
+    assert p.makespan == pytest.approx(p.t_end)
+    # everyone ends on the floor
+    end, _ = p.sample(p.t_end)
+    assert np.allclose(end[:, 2], spec.arena.zmin)
+
+
+def test_table6_reproduces_the_paper_scenario() -> None:
+    spec = load_mission(MISSIONS / "table6.yaml")
+    assert spec.starts[:, :2].tolist() == [
+        [0.5, 0.5],
+        [1.0, 1.0],
+        [1.5, 1.5],
+        [2.0, 2.0],
+        [2.5, 2.5],
+    ]
+    assert spec.formation.kind == "pentagon" and spec.formation.spacing == 0.8
+    assert spec.limits.model == "constant" and spec.limits.v_max == 5.0
+    p = plan(spec)
+    # at 5 m/s the climb of 1 m takes 0.2 s and landing 0.2 s; the holds dominate (20 s each)
+    d = {ph.name: ph.duration for ph in p.phases}
+    assert d["takeoff"] == pytest.approx(0.2) and d["land"] == pytest.approx(0.2)
+    assert d["hold_start"] == pytest.approx(20.0) and d["hold_1"] == pytest.approx(20.0)
+
+
+def test_the_star_fits_the_arena_only_when_spacing_allows() -> None:
+    spec = load_mission(MISSIONS / "split_merge_star.yaml")
+    from gcs.planner.formations import formation_info
+
+    radius = formation_info("star").radius(spec.formation.spacing)
+    assert radius < 1.75  # at 1 m spacing it would be 1.55 m: the file uses 0.6 m

@@ -1,0 +1,538 @@
+"""Plans of every mission type on hand-checkable cases (the paper's constant-speed model).
+
+Common setup: three UAVs a, b, c and a line formation (points along y, spacing 1 m) centred at
+(1.75, 1.75) at 1 m: slots y = 0.75, 1.75, 2.75 at x = 1.75. The UAVs start on the ground
+0.5 m west of their slots, so with v = 1 m/s: take-off 1 m = 1 s, forming 0.5 m = 0.5 s,
+landing 1 s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import pdist
+
+from gcs.mission import MissionSpec, parse_mission
+from gcs.planner.missions import plan, replan
+from gcs.planner.timeline import Plan
+
+CONST = "limits: {model: constant, v_max: 1.0}\n"
+FLEET3 = """\
+fleet:
+  - {id: a, start: [1.25, 0.75, 0.0]}
+  - {id: b, start: [1.25, 1.75, 0.0]}
+  - {id: c, start: [1.25, 2.75, 0.0]}
+"""
+LINE = "formation: {kind: line, spacing: 1.0, center: [1.75, 1.75]}\n"
+
+
+def mission(kind: str, body: str, fleet: str = FLEET3, extra: str = "") -> MissionSpec:
+    return parse_mission(f"type: {kind}\n{CONST}{fleet}{LINE}{extra}{body}")
+
+
+def durations(p: Plan) -> dict[str, float]:
+    return {ph.name: ph.duration for ph in p.phases}
+
+
+def assert_sum_of_stages(p: Plan) -> None:
+    totals = [sum(v.values()) for v in p.stage_times.values()]
+    assert p.makespan == pytest.approx(max(totals))
+    assert p.makespan == pytest.approx(p.t_end)
+    assert sum(ph.duration for ph in p.phases) == pytest.approx(p.t_end - p.t0)
+
+
+def pos_at(p: Plan, t: float) -> np.ndarray:
+    return p.sample(t)[0]
+
+
+# -- navigation ---------------------------------------------------------------------------------
+
+
+def test_navigation_makespan_is_the_sum_of_the_stages() -> None:
+    spec = mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n")
+    p = plan(spec)
+    assert [ph.name for ph in p.phases] == [
+        "takeoff", "form", "hold_start", "leg_1", "hold_1", "return", "hold_return", "land",
+    ]  # fmt: skip
+    expected = {
+        "takeoff": 1.0, "form": 0.5, "hold_start": 15.0, "leg_1": 0.5, "hold_1": 20.0,
+        "return": 0.5, "hold_return": 20.0, "land": 1.0,
+    }  # fmt: skip
+    assert durations(p) == pytest.approx(expected)
+    assert p.makespan == pytest.approx(58.5)
+    for uav in "abc":
+        assert p.stage_times[uav] == pytest.approx(expected)
+    assert_sum_of_stages(p)
+    assert p.checks.ok, p.checks.failed()
+    assert p.phases[0].kind == "takeoff" and p.phases[-1].kind == "land"
+    # each UAV keeps its slot all along (paper: "each UAV remains in the same position")
+    assert p.phases[1].assignment == {"a": 0, "b": 1, "c": 2}
+    assert p.phases[4].assignment == {"a": 0, "b": 1, "c": 2}
+    # at the landmark the line is centred on (2.25, 1.75)
+    here = pos_at(p, 30.0)
+    assert here[:, 0] == pytest.approx([2.25] * 3)
+    assert here[:, 1] == pytest.approx([0.75, 1.75, 2.75])
+    assert here[:, 2] == pytest.approx([1.0] * 3)
+
+
+def test_navigation_with_the_trapezoid_model() -> None:
+    text = f"type: navigation\n{FLEET3}{LINE}navigation: {{landmarks: [[2.25, 1.75]]}}\n"
+    p = plan(parse_mission(text))
+    d = durations(p)
+    # v_max = a_max = 1: legs shorter than 1 m fly a triangle profile, T = 2 sqrt(d / a)
+    assert d["takeoff"] == pytest.approx(2.0)
+    assert d["form"] == pytest.approx(2 * math.sqrt(0.5))
+    assert d["leg_1"] == pytest.approx(2 * math.sqrt(0.5))
+    assert d["land"] == pytest.approx(2.0)
+    assert_sum_of_stages(p)
+    # the reference starts and ends each leg at rest
+    t0 = p.phases[3].t0
+    assert np.abs(p.sample(t0 + 1e-9)[1]).max() < 1e-6
+    assert np.abs(p.sample(p.phases[3].t1 - 1e-9)[1]).max() < 1e-6
+
+
+def test_uavs_starting_in_the_air_skip_the_take_off() -> None:
+    fleet = FLEET3.replace(", 0.0]}", ", 1.0]}").replace("1.25,", "1.75,")
+    p = plan(mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n", fleet))
+    assert p.phases[0].name == "takeoff" and p.phases[0].duration == 0.0
+    assert p.phases[1].duration == 0.0  # already at the slots
+    assert p.makespan == pytest.approx(58.5 - 1.5)
+    assert p.phases[0].uavs == ()
+
+
+def test_a_ground_start_climbs_while_an_airborne_one_holds() -> None:
+    fleet = FLEET3.replace("[1.25, 2.75, 0.0]", "[1.75, 2.75, 1.0]")
+    p = plan(mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n", fleet))
+    assert p.phases[0].uavs == ("a", "b")
+    mid = pos_at(p, 0.5)
+    assert mid[:, 2] == pytest.approx([0.5, 0.5, 1.0])
+    assert mid[2, :2] == pytest.approx([1.75, 2.75])
+
+
+# -- formation switch ---------------------------------------------------------------------------
+
+
+def test_formation_switch_hand_case() -> None:
+    body = "formation_switch: {sequence: [{kind: line, spacing: 0.5, hold: 10}]}\n"
+    p = plan(mission("formation_switch", body))
+    expected = {
+        "takeoff": 1.0, "form": 0.5, "hold_start": 15.0, "switch_1": 0.5, "hold_1": 10.0,
+        "land": 1.0,
+    }  # fmt: skip
+    assert durations(p) == pytest.approx(expected)
+    assert p.makespan == pytest.approx(28.0)
+    assert_sum_of_stages(p)
+    assert p.phases[3].assignment == {"a": 0, "b": 1, "c": 2}
+    assert [a.phase for a in p.assignments] == ["form", "switch_1"]
+    assert pos_at(p, 20.0)[:, 1] == pytest.approx([1.25, 1.75, 2.25])
+
+
+# -- removal ------------------------------------------------------------------------------------
+
+
+def test_removal_hold_keeps_the_others_slots() -> None:
+    p = plan(mission("remove_uav", "remove_uav: {uav: c, after: 5, hold: 10}\n"))
+    expected = {
+        "takeoff": 1.0, "form": 0.5, "hold_start": 5.0, "remove": 1.0, "hold": 10.0, "land": 1.0,
+    }  # fmt: skip
+    assert durations(p) == pytest.approx(expected)
+    assert p.stage_times["c"] == pytest.approx(
+        {"takeoff": 1.0, "form": 0.5, "hold_start": 5.0, "remove": 1.0, "hold": 0.0, "land": 0.0}
+    )
+    assert sum(p.stage_times["a"].values()) == pytest.approx(18.5)
+    assert p.makespan == pytest.approx(18.5)
+    assert_sum_of_stages(p)
+    remove = p.phases[3]
+    assert remove.kind == "land" and remove.uavs == ("c",)
+    before = pos_at(p, remove.t0)
+    after = pos_at(p, p.phases[4].t1 - 0.01)
+    assert after[:2] == pytest.approx(before[:2])  # a and b never move
+    assert after[2] == pytest.approx([1.75, 2.75, 0.0])  # c landed where it was
+    assert list(p.members_at(remove.t1 + 1.0)) == [True, True, False]
+    assert p.phases[4].assignment == {"a": 0, "b": 1}
+    assert p.checks.ok
+
+
+def test_removal_reform_re_forms_for_n_minus_one() -> None:
+    body = "remove_uav: {uav: b, after: 5, hold: 10}\nmonitor: {on_removal: reform}\n"
+    p = plan(mission("remove_uav", body))
+    d = durations(p)
+    assert [ph.name for ph in p.phases][3:5] == ["remove", "reform"]
+    assert d["reform"] == pytest.approx(0.5)  # a 0.75 -> 1.25, c 2.75 -> 2.25
+    assert p.makespan == pytest.approx(19.0)
+    assert_sum_of_stages(p)
+    end = pos_at(p, p.phases[5].t0 + 1.0)
+    assert end[[0, 2], 1] == pytest.approx([1.25, 2.25])
+    assert p.assignments[-1].phase == "reform" and set(p.assignments[-1].slots.values()) == {
+        "a",
+        "c",
+    }
+
+
+def test_removal_when_detected_is_not_in_the_plan() -> None:
+    p = plan(mission("remove_uav", "remove_uav: {after: 5, hold: 10}\n"))
+    assert [ph.name for ph in p.phases] == ["takeoff", "form", "hold_start", "hold", "land"]
+    assert all(p.members_at(10.0))
+
+
+# -- addition -----------------------------------------------------------------------------------
+
+
+def test_addition_hand_case() -> None:
+    fleet = "fleet:\n  - {id: a, start: [1.25, 1.25, 0]}\n  - {id: c, start: [1.25, 2.25, 0]}\n"
+    body = "add_uav: {id: d, start: [0.5, 1.75, 0], after: 5, hold: 10}\n"
+    p = plan(mission("add_uav", body, fleet))
+    assert p.uav_ids == ("a", "c", "d")
+    d = durations(p)
+    assert d["join"] == pytest.approx(1.0)
+    assert d["reform"] == pytest.approx(1.25)  # d flies (0.5, 1.75) -> (1.75, 1.75)
+    assert p.makespan == pytest.approx(1 + 0.5 + 5 + 1 + 1.25 + 10 + 1)
+    assert sum(p.stage_times["d"].values()) == pytest.approx(1 + 1.25 + 10 + 1)
+    assert_sum_of_stages(p)
+    assert list(p.members_at(3.0)) == [True, True, False]
+    assert pos_at(p, 3.0)[2] == pytest.approx([0.5, 1.75, 0.0])  # waits on the ground
+    join = p.phases[3]
+    assert join.kind == "takeoff" and join.uavs == ("d",)
+    assert p.phases[4].assignment == {"a": 0, "c": 2, "d": 1}
+    assert p.checks.ok
+
+
+# -- rotation -----------------------------------------------------------------------------------
+
+
+def rotation_plan(angle: float, mode: str) -> Plan:
+    body = (
+        "timing: {first_hold: 3}\n"
+        f"rotation: {{point: [1.75, 1.75], angle: {angle}, duration: 5, mode: {mode}, hold: 3}}\n"
+    )
+    return plan(mission("rotation", body))
+
+
+def test_rotation_hand_case_turns_counter_clockwise() -> None:
+    p = rotation_plan(90, "steps")
+    d = durations(p)
+    assert d["to_point"] == 0.0 and d["rotate"] == pytest.approx(5.0)
+    assert p.makespan == pytest.approx(1 + 0.5 + 3 + 0 + 3 + 5 + 3 + 1)
+    assert_sum_of_stages(p)
+    rot = p.phases[5]
+    end = pos_at(p, rot.t1)
+    # a at (1.75, 0.75) = centre + (0, -1); +90 degrees CCW -> centre + (1, 0)
+    assert end[0] == pytest.approx([2.75, 1.75, 1.0])
+    assert end[2] == pytest.approx([0.75, 1.75, 1.0])
+    # the paper's 1-degree steps: 90 segments of 5/90 s
+    traj = p.trajectory
+    inside = (traj.times[:-1] >= rot.t0 - 1e-9) & (traj.times[1:] <= rot.t1 + 1e-9)
+    assert inside.sum() == 90
+    assert np.diff(traj.times)[inside] == pytest.approx([5 / 90] * 90)
+
+
+@pytest.mark.parametrize(("angle", "mode"), [(90, "steps"), (-135, "arc"), (200, "steps")])
+def test_rotation_keeps_every_pairwise_distance(angle: float, mode: str) -> None:
+    p = rotation_plan(angle, mode)
+    rot = p.phases[5]
+    ts = np.linspace(rot.t0, rot.t1, 1001)
+    pos, _ = p.sample_many(ts)
+    ref = pdist(pos[0])
+    for frame in pos:
+        # chords of at most 1 degree shorten distances by at most 1 - cos(0.5 deg) = 4e-5
+        assert pdist(frame) == pytest.approx(ref, rel=5e-5)
+        assert frame[:, :2].mean(axis=0) == pytest.approx([1.75, 1.75], abs=1e-9)
+    end = pos[-1]
+    start = pos[0]
+    turned = math.atan2(end[0, 1] - 1.75, end[0, 0] - 1.75) - math.atan2(
+        start[0, 1] - 1.75, start[0, 0] - 1.75
+    )
+    assert math.remainder(turned - math.radians(angle), 2 * math.pi) == pytest.approx(0, abs=1e-9)
+
+
+def test_smooth_rotation_starts_and_ends_slowly() -> None:
+    # with the trapezoid model (a_max = 1) an arc accelerates; the constant model turns at once
+    text = (
+        f"type: rotation\n{FLEET3}{LINE}timing: {{first_hold: 3}}\n"
+        "rotation: {point: [1.75, 1.75], angle: 90, duration: 5, mode: arc, hold: 3}\n"
+    )
+    p = plan(parse_mission(text))
+    rot = p.phases[5]
+    v_start = np.linalg.norm(p.sample(rot.t0 + 0.01)[1], axis=1).max()
+    v_mid = np.linalg.norm(p.sample((rot.t0 + rot.t1) / 2)[1], axis=1).max()
+    assert v_start < 0.2 * v_mid
+    assert v_mid <= 1.0
+
+
+# -- split and merge ----------------------------------------------------------------------------
+
+
+def test_split_merge_hand_case() -> None:
+    fleet = "fleet:\n" + "".join(
+        f"  - {{id: u{i}, start: [1.25, {y}, 0]}}\n" for i, y in enumerate([0.25, 1.25, 2.25, 3.25])
+    )
+    body = (
+        "timing: {first_hold: 5}\n"
+        "split_merge:\n"
+        "  hold: 5\n"
+        "  groups:\n"
+        "    - {kind: line, n: 2, spacing: 0.5, point: [1.75, 0.75]}\n"
+        "    - {kind: line, n: 2, spacing: 0.5, point: [1.75, 2.75]}\n"
+    )
+    p = plan(mission("split_merge", body, fleet))
+    d = durations(p)
+    assert d["split"] == pytest.approx(0.25) and d["merge"] == pytest.approx(0.25)
+    assert p.makespan == pytest.approx(1 + 0.5 + 5 + 0.25 + 5 + 0.25 + 5 + 1)
+    assert_sum_of_stages(p)
+    split = pos_at(p, p.phases[4].t0 + 1)
+    assert split[:, 1] == pytest.approx([0.5, 1.0, 2.5, 3.0])
+    merged = pos_at(p, p.phases[6].t0 + 1)
+    assert merged[:, 1] == pytest.approx([0.25, 1.25, 2.25, 3.25])
+
+
+def test_star_split_groups_are_spatially_coherent() -> None:
+    from gcs.mission import load_mission
+
+    spec = load_mission("missions/split_merge_star.yaml")
+    p = plan(spec)
+    assert p.checks.ok, p.checks.failed()
+    split = next(ph for ph in p.phases if ph.name == "split")
+    g0 = next(a for a in p.assignments if a.phase == "split:0")
+    g1 = next(a for a in p.assignments if a.phase == "split:1")
+    assert g0.formation == "v(5)" and g1.formation == "pentagon(5)"
+    ids = list(p.uav_ids)
+    i0 = [ids.index(u) for u in g0.slots.values()]
+    i1 = [ids.index(u) for u in g1.slots.values()]
+    assert sorted(i0 + i1) == list(range(10))
+    before = pos_at(p, split.t0)
+    after = pos_at(p, split.t1)
+    # the M axis is +x: the five westmost UAVs of the star make the V (west point)
+    assert before[i0, 0].max() <= before[i1, 0].min()
+    assert after[i0, 0].mean() == pytest.approx(0.85, abs=1e-9)
+    assert after[i1, 0].mean() == pytest.approx(2.65, abs=1e-9)
+    # each group sits on its own sub-formation: pairwise spacing at least 0.6 inside it
+    assert pdist(after[i0]).min() == pytest.approx(0.6)
+    assert pdist(after[i1]).min() == pytest.approx(0.6)
+
+
+# -- trajectory ---------------------------------------------------------------------------------
+
+
+def test_trajectory_polygon_hand_case_keeps_the_formation_rigid() -> None:
+    r = 0.5 / math.sqrt(3)  # triangle of side 0.5 about (1.25, 1.25), at its slots in the air
+    fleet = (
+        "fleet:\n"
+        f"  - {{id: a, start: [1.25, {1.25 + r}, 1.0]}}\n"
+        f"  - {{id: b, start: [1.0, {1.25 - r / 2}, 1.0]}}\n"
+        f"  - {{id: c, start: [1.5, {1.25 - r / 2}, 1.0]}}\n"
+    )
+    text = (
+        f"type: trajectory\n{CONST}{fleet}"
+        "formation: {kind: triangle, spacing: 0.5}\n"
+        "timing: {first_hold: 2}\n"
+        "trajectory:\n"
+        "  path: waypoints\n"
+        "  waypoints: [[1.25, 1.25], [2.25, 1.25], [2.25, 2.25], [1.25, 2.25]]\n"
+        "  speed: 0.5\n"
+        "  hold: 2\n"
+    )
+    p = plan(parse_mission(text))
+    d = durations(p)
+    assert d["takeoff"] == 0.0 and d["form"] == pytest.approx(0.0, abs=1e-9)
+    assert d["follow"] == pytest.approx(8.0)  # 4 m at 0.5 m/s
+    assert p.makespan == pytest.approx(2 + 8 + 2 + 1)
+    assert_sum_of_stages(p)
+    follow = next(ph for ph in p.phases if ph.name == "follow")
+    ts = np.linspace(follow.t0, follow.t1, 401)
+    pos, vel = p.sample_many(ts)
+    ref = pdist(pos[0])
+    for frame in pos:
+        assert pdist(frame) == pytest.approx(ref, abs=1e-12)
+    centre = pos[:, :, :2].mean(axis=1)
+    # corner after 2 s, at (2.25, 1.25)
+    assert centre[100] == pytest.approx([2.25, 1.25])
+    assert centre[-1] == pytest.approx([1.25, 1.25])
+    assert np.linalg.norm(vel[1:-1].mean(axis=1)[:, :2], axis=1) == pytest.approx(0.5)
+
+
+def test_circle_trajectory_follows_the_circle_for_one_lap() -> None:
+    from gcs.mission import load_mission
+
+    p = plan(load_mission("missions/trajectory_circle.yaml"))
+    assert p.checks.ok
+    follow = next(ph for ph in p.phases if ph.name == "follow")
+    ts = np.linspace(follow.t0, follow.t1, 2000)
+    pos, _ = p.sample_many(ts)
+    centre = pos[:, :, :2].mean(axis=1)
+    radius = np.linalg.norm(centre - [1.75, 1.75], axis=1)
+    assert radius == pytest.approx(0.8, abs=0.8 * (1 - math.cos(0.05 / 0.8)))
+    assert centre[0] == pytest.approx(centre[-1], abs=1e-9)
+    angle = np.unwrap(np.arctan2(centre[:, 1] - 1.75, centre[:, 0] - 1.75))
+    assert angle[-1] - angle[0] == pytest.approx(2 * math.pi, abs=1e-6)  # one lap, CCW
+    ref = pdist(pos[0])
+    assert max(np.abs(pdist(f) - ref).max() for f in pos) < 1e-9
+
+
+# -- the Plan object ----------------------------------------------------------------------------
+
+
+def nav_plan() -> Plan:
+    return plan(mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n"))
+
+
+def test_sample_is_consistent_with_sample_many_and_phase_at() -> None:
+    p = nav_plan()
+    ts = np.linspace(-1.0, p.t_end + 1.0, 97)
+    pos, vel = p.sample_many(ts)
+    for k, t in enumerate(ts):
+        q, v = p.sample(float(t))
+        assert q == pytest.approx(pos[k])
+        assert v == pytest.approx(vel[k])
+    assert p.phase_at(0.2).name == "takeoff"
+    assert p.phase_at(1.2).name == "form"
+    assert p.phase_at(16.7).name == "leg_1"  # 1 + 0.5 + 15 = 16.5 .. 17.0
+    assert p.phase_at(17.0).name == "hold_1"
+    assert p.phase_at(p.t_end + 5).name == "land"
+
+
+def test_same_seed_same_plan() -> None:
+    a, b = nav_plan(), nav_plan()
+    assert np.array_equal(a.trajectory.start, b.trajectory.start)
+    assert [x.slots for x in a.assignments] == [x.slots for x in b.assignments]
+
+
+def test_to_json_is_a_json_document() -> None:
+    doc = json.loads(json.dumps(nav_plan().to_json()))
+    for key in ("makespan", "phases", "assignments", "checks", "uavs"):
+        assert key in doc
+    assert doc["makespan"] == pytest.approx(58.5)
+    assert doc["uavs"][0]["id"] == "a" and doc["uavs"][0]["total"] == pytest.approx(58.5)
+    assert doc["checks"]["ok"] is True
+    assert {c["name"] for c in doc["checks"]["items"]} == {
+        "arena",
+        "phases",
+        "separation",
+        "speed",
+        "endurance",
+    }
+
+
+def test_a_start_override_that_breaks_the_leg_limit_fails_the_phase_check() -> None:
+    body = "navigation: {landmarks: [[2.25, 1.75]]}\ntiming: {leg: 1.0}\n"
+    spec = mission("navigation", body)
+    p = plan(spec, starts={"a": (0.1, 0.1, 0.0)})  # >= 1.77 m from every slot: > 1 s
+    assert not p.checks.ok
+    assert not p.checks["phases"].ok and "form" in p.checks["phases"].detail
+    assert p.checks["arena"].ok
+    with pytest.raises(ValueError, match="not in the mission"):
+        plan(spec, starts={"zz": (1.0, 1.0, 0.0)})
+
+
+def test_a_start_override_under_another_uav_fails_the_separation_check() -> None:
+    spec = mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n")
+    # b climbs straight into a, which already hovers above b's pad
+    p = plan(spec, starts={"a": (1.75, 1.6, 1.0), "b": (1.75, 1.6, 0.0)})
+    assert not p.checks.ok and not p.checks["separation"].ok
+    assert "a-b" in p.checks["separation"].detail and "(takeoff)" in p.checks["separation"].detail
+
+
+def test_endurance_check() -> None:
+    spec = parse_mission(
+        f"type: navigation\nlimits: {{model: constant, endurance: 30}}\n{FLEET3}{LINE}"
+        "navigation: {landmarks: [[2.25, 1.75]]}\n"
+    )
+    p = plan(spec)
+    assert not p.checks.ok and not p.checks["endurance"].ok
+    assert "58.5 s" in p.checks["endurance"].detail
+
+
+# -- replanning ---------------------------------------------------------------------------------
+
+
+def detected_plan(on_removal: str) -> tuple[MissionSpec, Plan]:
+    body = f"remove_uav: {{after: 5, hold: 10}}\nmonitor: {{on_removal: {on_removal}}}\n"
+    spec = mission("remove_uav", body)
+    return spec, plan(spec)
+
+
+def test_replan_hold_keeps_the_slots_and_the_end_time() -> None:
+    spec, p = detected_plan("hold")
+    t = 4.0
+    pos = pos_at(p, t)
+    live = {u: tuple(pos[i]) for i, u in enumerate(p.uav_ids)}
+    q = replan(spec, p, t, live, ["a", "b"])
+    assert q.uav_ids == p.uav_ids and q.t0 == pytest.approx(t)
+    assert q.phases[0].name == "reform" and q.phases[0].duration == pytest.approx(0.0)
+    assert q.t_end == pytest.approx(p.t_end)
+    assert pos_at(q, 10.0)[:2] == pytest.approx(pos_at(p, 10.0)[:2])
+    assert not q.members_at(10.0)[2]
+    assert q.checks.ok
+
+
+def test_replan_hold_brings_a_displaced_uav_back_to_its_slot() -> None:
+    spec, p = detected_plan("hold")
+    t = 4.0
+    pos = pos_at(p, t)
+    live = {"a": (pos[0, 0] + 0.2, pos[0, 1], pos[0, 2]), "b": tuple(pos[1])}
+    q = replan(spec, p, t, live, ["a", "b"])
+    assert q.phases[0].duration == pytest.approx(0.2)  # 0.2 m at 1 m/s
+    assert pos_at(q, t + 0.2)[0] == pytest.approx(pos[0])
+
+
+def test_replan_reform_assigns_the_smaller_formation() -> None:
+    spec, p = detected_plan("reform")
+    t = 4.0
+    pos = pos_at(p, t)
+    live = {u: tuple(pos[i]) for i, u in enumerate(p.uav_ids)}
+    q = replan(spec, p, t, live, ["a", "c"])
+    assert q.phases[0].name == "reform" and q.phases[0].duration == pytest.approx(0.5)
+    after = pos_at(q, t + 1.0)
+    assert after[[0, 2], 1] == pytest.approx([1.25, 2.25])
+    assert q.assignments[0].formation == "line"
+    assert q.phases[-1].name == "land"
+    assert q.checks.ok
+
+
+def test_replan_a_join_re_forms_for_n_plus_one() -> None:
+    fleet = "fleet:\n  - {id: a, start: [1.25, 1.25, 0]}\n  - {id: c, start: [1.25, 2.25, 0]}\n"
+    body = "add_uav: {id: d, start: [0.5, 1.75, 0], after: 5, hold: 10}\n"
+    spec = mission("add_uav", body, fleet)
+    p = plan(spec)
+    t = 3.0  # before the planned join, d shows up airborne at (0.5, 1.75, 1)
+    live = {"d": (0.5, 1.75, 1.0)}
+    q = replan(spec, p, t, live, ["a", "c", "d"])
+    assert "join" not in [ph.name for ph in q.phases]
+    assert q.phases[0].name == "reform"
+    assert q.phases[0].duration == pytest.approx(1.25)
+    assert all(q.members_at(t + 0.1))
+    assert q.checks.ok
+
+
+def test_replan_mid_rotation_finishes_the_turn() -> None:
+    p = rotation_plan(90, "steps")
+    spec = mission(
+        "rotation",
+        "timing: {first_hold: 3}\n"
+        "rotation: {point: [1.75, 1.75], angle: 90, duration: 5, mode: steps, hold: 3}\n",
+    )
+    rot = p.phases[5]
+    t = rot.t0 + 2.0
+    pos = pos_at(p, t)
+    q = replan(spec, p, t, {u: tuple(pos[i]) for i, u in enumerate(p.uav_ids)}, ["a", "b", "c"])
+    assert q.phases[1].name == "rotate"
+    assert q.phases[1].t1 == pytest.approx(rot.t1)
+    assert pos_at(q, rot.t1) == pytest.approx(pos_at(p, rot.t1), abs=1e-9)
+
+
+def test_replan_during_landing_lands() -> None:
+    p = nav_plan()
+    spec = mission("navigation", "navigation: {landmarks: [[2.25, 1.75]]}\n")
+    t = p.phases[-1].t0 + 0.5
+    pos = pos_at(p, t)
+    q = replan(spec, p, t, {u: tuple(pos[i]) for i, u in enumerate(p.uav_ids)}, ["a", "b", "c"])
+    assert [ph.name for ph in q.phases] == ["land"]
+    assert pos_at(q, q.t_end)[:, 2] == pytest.approx([0.0] * 3)
+
+
+def test_replan_refuses_unknown_uavs() -> None:
+    spec, p = detected_plan("hold")
+    with pytest.raises(ValueError, match="not in the plan"):
+        replan(spec, p, 4.0, {}, ["a", "zz"])

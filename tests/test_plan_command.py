@@ -1,0 +1,63 @@
+"""``gcs plan``: the report, the JSON document and the exit status."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from gcs.cli import main
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def test_report_has_the_phase_assignment_and_stage_tables(capsys: pytest.CaptureFixture) -> None:
+    assert main(["plan", str(MISSIONS / "navigation_pentagon.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "Phases" in out and "hold_start" in out and "land" in out
+    assert "[reference point] - [UAV]" in out and "[0, 1, 2, 3, 4] - [" in out
+    assert "Stage times per UAV" in out and "makespan = max over UAVs" in out
+    assert "[ok] separation" in out and "Plan is feasible." in out
+
+
+def test_json_document(capsys: pytest.CaptureFixture) -> None:
+    code = main(["plan", str(MISSIONS / "split_merge_star.yaml"), "--json", "--solver",
+                 "bottleneck", "--seed", "3"])  # fmt: skip
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("makespan", "phases", "assignments", "checks", "uavs"):
+        assert key in doc
+    assert doc["solver"] == {"name": "bottleneck", "seed": 3}
+    assert all(a["solver"] == "bottleneck" for a in doc["assignments"])
+    assert len(doc["uavs"]) == 10
+    assert doc["makespan"] == pytest.approx(max(u["total"] for u in doc["uavs"]))
+    assert [p["name"] for p in doc["phases"]][:2] == ["takeoff", "form"]
+
+
+def test_refused_file_exits_2_with_one_sentence(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = (
+        (MISSIONS / "navigation_pentagon.yaml").read_text().replace("spacing: 1.0", "spacing: -1")
+    )
+    bad.write_text(text)
+    assert main(["plan", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0
+    assert "formation.spacing must be positive" in err and f"{bad} line" in err
+
+
+def test_missing_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["plan", str(tmp_path / "nope.yaml")]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+
+
+def test_failing_plan_exits_3(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    text = (MISSIONS / "navigation_pentagon.yaml").read_text()
+    short = tmp_path / "short.yaml"
+    short.write_text(text.replace("endurance: 420.0", "endurance: 30.0"))
+    assert main(["plan", str(short)]) == 3
+    out = capsys.readouterr().out
+    assert "[FAIL] endurance" in out and "Plan FAILS its checks." in out
