@@ -536,3 +536,42 @@ def test_replan_refuses_unknown_uavs() -> None:
     spec, p = detected_plan("hold")
     with pytest.raises(ValueError, match="not in the plan"):
         replan(spec, p, 4.0, {}, ["a", "zz"])
+
+
+def live_of(p: Plan, t: float) -> dict[str, tuple[float, float, float]]:
+    pos = pos_at(p, t)
+    return {u: (float(x), float(y), float(z)) for u, (x, y, z) in zip(p.uav_ids, pos, strict=True)}
+
+
+def test_replan_of_a_star_without_one_uav_keeps_a_vacant_slot() -> None:
+    from dataclasses import replace
+
+    from gcs.mission import load_mission
+
+    spec = load_mission("missions/split_merge_star.yaml")
+    spec = replace(spec, monitor=replace(spec.monitor, on_removal="reform"))
+    p = plan(spec)
+    t = p.phases[2].t0 + 1.0  # holding the star
+    members = [u for u in p.uav_ids if u != "cf3"]
+    q = replan(spec, p, t, live_of(p, t), members)
+    assert q.checks.ok, q.checks.failed()
+    assert q.assignments[0].formation == "star"  # a star takes 10 only: nine fill ten slots
+    assert len(q.assignments[0].slots) == 9 and "cf3" not in q.assignments[0].slots.values()
+    # and again, from the re-plan itself, in the split
+    split = next(ph for ph in q.phases if ph.name == "split")
+    t2 = (split.t0 + split.t1) / 2
+    r = replan(spec, q, t2, live_of(q, t2), [u for u in members if u != "cf5"])
+    assert r.checks.ok and r.phases[0].name == "reform"
+    assert not r.members_at(t2 + 0.5)[list(p.uav_ids).index("cf5")]
+
+
+def test_replan_during_a_removal_lets_the_uav_finish_landing() -> None:
+    p = plan(mission("remove_uav", "remove_uav: {uav: c, after: 5, hold: 10}\n"))
+    spec = mission("remove_uav", "remove_uav: {uav: c, after: 5, hold: 10}\n")
+    remove = p.phases[3]
+    t = remove.t0 + 0.5
+    q = replan(spec, p, t, live_of(p, t), ["a", "b", "c"])
+    assert [ph.name for ph in q.phases][:2] == ["remove", "reform"]
+    assert q.phases[0].duration == pytest.approx(0.5)  # the remaining 0.5 m
+    assert pos_at(q, q.phases[0].t1)[2] == pytest.approx([1.75, 2.75, 0.0])
+    assert list(q.members_at(q.phases[1].t0 + 1e-6)) == [True, True, False]

@@ -226,17 +226,15 @@ def replan(
         pos[ids.index(uid)] = np.asarray(q, dtype=float)
     member = np.array([u in members for u in ids])
     builder = TimelineBuilder(ids, pos, spec.kinematics, member, t0=t)
-    ex = Executor(spec, builder, seed_offset=1000)
+    ex = Executor(spec, builder, seed_offset=1000 + s)
 
     shape_before = shapes[p] if p < len(shapes) else None
     shape_after = shapes[p + 1] if p + 1 < len(shapes) else shape_before
     elapsed = t - phase.t0
     rest: list[Step] = []
-    new_prog: list[Step] = []
     if isinstance(current, TakeOff):
-        new_prog = [TakeOff(current.name)]
-        rest = program[s + 1 :]
         ex.shape = None
+        new_prog: list[Step] = [TakeOff(current.name, resume=True), *program[s + 1 :]]
     elif isinstance(current, Land):
         new_prog = [Land(current.name)]
     else:
@@ -251,20 +249,29 @@ def replan(
         elif isinstance(current, Follow):
             rest = _follow_rest(ex, plan, p, current, elapsed)
         rest += program[s + 1 :]
-        new_prog = [_reform_step(spec, ex, member)]
-    new_prog += [st for st in rest if _still_applies(st, members)]
-    ex.run(new_prog, first_index=s)
+        # a removal or a join under way finishes first (from where the UAV is), then re-form
+        first: list[Step] = [current] if isinstance(current, Remove | Join) else []
+        new_prog = [st for st in first if _still_applies(st, members)]
+        if new_prog and isinstance(current, Remove) and ex.shape is not None:
+            ex.shape.holder.pop(ids.index(current.uav), None)
+        new_prog.append(_reform_step(spec, ex, member, exclude=new_prog))
+        new_prog += [st for st in rest if _still_applies(st, members)]
+    ex.run(new_prog)
     out = _finish(spec, ex, new_prog)
     out.meta["replanned_at"] = t
     return out
 
 
-def _reform_step(spec: MissionSpec, ex: Executor, member: np.ndarray) -> Form:
+def _reform_step(
+    spec: MissionSpec, ex: Executor, member: np.ndarray, exclude: Sequence[Step] = ()
+) -> Form:
     """Back into formation: own slots (hold), or a new assignment for the members."""
     shape = ex.shape
     if shape is None:
         return Form("reform", target=spec.formation)
-    idx = set(int(i) for i in np.flatnonzero(member))
+    ids = ex.ids
+    leaving = {ids.index(st.uav) for st in exclude if isinstance(st, Remove)}
+    idx = {int(i) for i in np.flatnonzero(member)} - leaving
     shape.holder = {i: k for i, k in shape.holder.items() if i in idx}
     joined = any(i not in shape.holder for i in idx)
     if joined or spec.monitor.on_removal == "reform":

@@ -37,7 +37,10 @@ class Step:
 
 @dataclass(frozen=True)
 class TakeOff(Step):
-    pass
+    """Vertical climb of the members on the ground; ``resume``: of every member below the
+    altitude (a take-off interrupted by a re-plan)."""
+
+    resume: bool = False
 
 
 @dataclass(frozen=True)
@@ -153,9 +156,9 @@ class Executor:
         return goals
 
     # -- running -------------------------------------------------------------------------------
-    def run(self, program: Sequence[Step], first_index: int = 0) -> None:
-        for offset, step in enumerate(program):
-            self.step(step, first_index + offset)
+    def run(self, program: Sequence[Step]) -> None:
+        for index, step in enumerate(program):
+            self.step(step, index)
 
     def step(self, st: Step, index: int) -> None:
         self.step_of_phase.append(index)
@@ -163,7 +166,9 @@ class Executor:
         t = self.spec.timing
         b = self.builder
         if isinstance(st, TakeOff):
-            b.takeoff(self._altitude(), t.takeoff, st.name, ground=self.spec.arena.zmin)
+            alt = self._altitude()
+            low = [i for i in self.members() if b.pos[i, 2] < alt - 1e-6] if st.resume else None
+            b.takeoff(alt, t.takeoff, st.name, uavs=low, ground=self.spec.arena.zmin)
         elif isinstance(st, Form):
             self._form(st, index)
         elif isinstance(st, Hold):

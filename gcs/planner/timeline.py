@@ -253,7 +253,11 @@ class TimelineBuilder:
         self.t += duration
 
     def _phase(self, name: str, kind: str, t0: float, limit: float | None, **extra: Any) -> Phase:
-        phase = Phase(name=name, kind=kind, t0=t0, t1=self.t, limit=limit, **extra)
+        taken = {p.name for p in self.phases}
+        unique, k = name, 2
+        while unique in taken:  # phase names key the stage times: keep them unique
+            unique, k = f"{name}_{k}", k + 1
+        phase = Phase(name=unique, kind=kind, t0=t0, t1=self.t, limit=limit, **extra)
         self.phases.append(phase)
         return phase
 
