@@ -124,7 +124,7 @@ def describe(value: Any) -> str:
     if isinstance(value, Mapping):
         return "a mapping"
     if isinstance(value, list):
-        return "a list"
+        return f"a list of {len(value)}"
     if isinstance(value, str):
         return f"the text {value!r}"
     return f"{type(value).__name__} {value!r}"
@@ -139,7 +139,8 @@ class Section:
 
     def __init__(self, ctx: Context, path: str, data: Any) -> None:
         if not isinstance(data, Mapping):
-            raise ctx.error(path or None, f"must be a mapping of keys, got {describe(data)}")
+            what = "must be a mapping of keys" if path else "a mission must be a mapping of keys"
+            raise ctx.error(path or None, f"{what}, got {describe(data)}")
         self.ctx = ctx
         self.path = path
         self.data: Mapping[str, Any] = data
@@ -158,7 +159,7 @@ class Section:
         self._used.add(key)
         if key not in self.data or self.data[key] is None:
             if default is _MISSING:
-                raise self.error(None, f"needs the key `{key}`")
+                raise self.error(key, "is required")
             return default
         return self.data[key]
 
