@@ -520,7 +520,8 @@ def test_fault_of_an_unknown_kind() -> None:
 def test_fault_needs_its_fields() -> None:
     text = NAV + "faults:\n  - {at: 5, uav: cf1, kind: carry_away}\n"
     err = refuse(text)
-    assert "faults[0]" in str(err) and "`to`" in str(err)
+    assert_names(err, "faults[0].to")
+    assert "is required" in str(err)
 
 
 def test_faults_are_parsed() -> None:
