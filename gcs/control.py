@@ -29,11 +29,10 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import pdist
 
 from gcs.clock import Clock, Ticker, TickStats
 from gcs.fleet import Fleet, status_code
+from gcs.flight_metrics import FlightMetrics, PhaseRecord, PhaseWindows
 from gcs.types import Event, Vec3, VehicleStatus
 
 log = logging.getLogger(__name__)
@@ -70,23 +69,6 @@ Replan = Callable[[Any, float, Mapping[str, Vec3], Sequence[str]], Any]
 
 
 @dataclass
-class PhaseRecord:
-    """One phase of the flown plan: planned window and when its goal was actually reached."""
-
-    name: str
-    kind: str
-    t0: float
-    t1: float
-    limit: float | None
-    reached: float | None = None  # mission time all UAVs were within tolerance of the goal
-    met: bool | None = None  # None: no limit, or interrupted by a re-plan
-
-    @property
-    def flown(self) -> float | None:
-        return None if self.reached is None else self.reached - self.t0
-
-
-@dataclass
 class LoopResult:
     """What the loop observed; ``gcs.flight`` turns it into a report."""
 
@@ -107,16 +89,6 @@ class LoopResult:
     joined: list[str]
     stats: TickStats
     plan: Any = None
-
-
-@dataclass
-class _Window:
-    """An open time window: the phase, its goal, which UAVs it moves, altitude only or not."""
-
-    record: PhaseRecord
-    goal: FloatArray
-    movers: BoolArray | None
-    z_only: bool
 
 
 @dataclass
@@ -192,17 +164,13 @@ class ControlLoop:
         self._phase_key: tuple[str, float] | None = None
         self._phase: Any = None
         self._prev_member: BoolArray | None = None
-        self._records: list[PhaseRecord] = []
-        self._open: list[_Window] = []
+        self.metrics = FlightMetrics(self.ids)
+        self.windows = PhaseWindows(self.ids, window_tol, self.ticker.period)
         self._failsafe: str | None = None
         self._land_all_at: float | None = None
         self._land_requested: str | None = None
         self._touchdown: float | None = None
         self._completed = False
-        self._min_sep = np.inf
-        self._min_sep_at: tuple[float, str, str] | None = None
-        self._dev = np.zeros(self.n)
-        self._dev_t = np.zeros(self.n)
         self._removed: list[str] = []
         self._joined: list[str] = []
         self._planned_makespan = float(plan.makespan)
@@ -258,20 +226,20 @@ class ControlLoop:
         self._emit(event)
 
     def result(self) -> LoopResult:
-        dev = np.where(self._st.ever_removed, 0.0, self._dev)
-        k = int(np.argmax(dev)) if self.n else 0
+        m = self.metrics
+        max_dev, max_dev_at = m.max_deviation(self._st.ever_removed)
         return LoopResult(
             completed=self._completed,
             t_end=self.t,
             touchdown=self._touchdown,
             planned_makespan=self._planned_makespan,
             final_makespan=float(self.plan.makespan),
-            min_separation=float(self._min_sep),
-            min_separation_at=self._min_sep_at,
-            max_deviation=float(dev[k]) if self.n else 0.0,
-            max_deviation_at=(float(self._dev_t[k]), self.ids[k]) if self.n and dev[k] else None,
-            deviation_by_uav={u: float(d) for u, d in zip(self.ids, self._dev, strict=True)},
-            phases=list(self._records),
+            min_separation=m.min_separation,
+            min_separation_at=m.min_separation_at,
+            max_deviation=max_dev,
+            max_deviation_at=max_dev_at,
+            deviation_by_uav={u: float(d) for u, d in zip(self.ids, m.deviation, strict=True)},
+            phases=list(self.windows.records),
             events=list(self.events),
             failsafe=self._failsafe,
             removed=list(self._removed),
@@ -334,8 +302,9 @@ class ControlLoop:
             self.fleet.send_setpoints(rows[stream], cp[stream], cv[stream])
 
         flying = self._in_swarm(member) & present
-        self._measure(tm, pos, ref_pos, flying, stream)
-        self._windows(tm, pos, flying & ~st.leaving)
+        self.metrics.update(tm, pos, ref_pos, flying, stream)
+        for e in self.windows.update(tm, pos, flying & ~st.leaving):
+            self._emit(e)
         if self.recorder is not None:
             self.recorder.tick(tm, self.ids, ref_pos, pos, cmd_pos, flying)
         return self._done(tm, pos, status, flying)
@@ -410,11 +379,10 @@ class ControlLoop:
             )
         )
         record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
-        self._records.append(record)
         goal, _ = self.plan.sample(float(phase.t1))
         vertical = phase.kind in ("takeoff", "land")
         movers = self._phase_uavs(phase, tm) if vertical else None
-        self._open.append(_Window(record, goal, movers, vertical))
+        self.windows.open(record, goal, movers, vertical)
         if self._land_all_at is not None:
             return
         if phase.kind == "takeoff":
@@ -503,7 +471,7 @@ class ControlLoop:
         todo = st.launched & ~st.passive & ~st.landing
         st.landing[:] = True
         self._land([self.ids[i] for i in np.flatnonzero(todo)], self._land_time())
-        self._open.clear()  # windows interrupted by the landing stay undecided
+        self.windows.interrupt()
 
     def _command(self, coro: Coroutine[Any, Any, None], what: str) -> None:
         async def run() -> None:
@@ -607,7 +575,7 @@ class ControlLoop:
                 },
             )
         )
-        self._open.clear()  # windows interrupted by the re-plan stay undecided
+        self.windows.interrupt()
         self._phase_key = None
         self._phases(tm)
         return True
@@ -680,64 +648,6 @@ class ControlLoop:
 
         self._command(go(), f"join take-off {uav}")
 
-    # -- measurements -----------------------------------------------------------------------
-
-    def _measure(
-        self, tm: float, pos: FloatArray, ref: FloatArray, flying: BoolArray, stream: BoolArray
-    ) -> None:
-        idx = np.flatnonzero(flying & np.all(np.isfinite(pos), axis=1))
-        if len(idx) >= 2:
-            d, a, b = _min_pair(pos[idx])
-            if d < self._min_sep:
-                self._min_sep = d
-                self._min_sep_at = (tm, self.ids[idx[a]], self.ids[idx[b]])
-        if stream.any():
-            err = np.linalg.norm(pos - ref, axis=1)
-            err = np.where(stream & np.isfinite(err), err, 0.0)
-            worse = err > self._dev
-            self._dev[worse] = err[worse]
-            self._dev_t[worse] = tm
-
-    def _windows(self, tm: float, pos: FloatArray, flying: BoolArray) -> None:
-        """Close the time window of each open phase once its goal is reached (or too late).
-
-        The goal is the plan's position at the phase end, within ``window_tol``; take-off and
-        landing phases only check the altitude of the UAVs they move.
-        """
-        if not self._open:
-            return
-        still: list[_Window] = []
-        for w in self._open:
-            record = w.record
-            if tm < record.t0:
-                still.append(w)
-                continue
-            sel = flying if w.movers is None else flying & w.movers
-            idx = np.flatnonzero(sel)
-            if w.z_only:
-                err = np.abs(pos[idx, 2] - w.goal[idx, 2])
-            else:
-                err = np.linalg.norm(pos[idx] - w.goal[idx], axis=1)
-            late = tm - record.t0 > (record.limit or 0.0) + self.ticker.period
-            if np.all(err <= self.window_tol):
-                record.reached = tm
-                record.met = None if record.limit is None else not late
-                continue
-            if record.limit is not None and late:
-                record.met = False
-                worst = self.ids[idx[int(np.argmax(err))]]
-                self._emit(
-                    Event(
-                        tm,
-                        "window_missed",
-                        worst,
-                        {"phase": record.name, "limit": record.limit, "error": float(err.max())},
-                    )
-                )
-                continue
-            still.append(w)
-        self._open = still
-
     def _done(self, tm: float, pos: FloatArray, status: NDArray[Any], flying: BoolArray) -> bool:
         st = self._st
         landing_started = self._land_all_at is not None or self._is_final(self._phase)
@@ -763,20 +673,3 @@ class ControlLoop:
             )
             return True
         return False
-
-
-def _min_pair(p: FloatArray) -> tuple[float, int, int]:
-    """Minimum pairwise distance of the rows of p and the pair (i < j)."""
-    n = len(p)
-    if n <= 200:
-        d = pdist(p)
-        k = int(np.argmin(d))
-        # invert the condensed index k -> (i, j)
-        i = int(n - 2 - np.floor(np.sqrt(-8 * k + 4 * n * (n - 1) - 7) / 2.0 - 0.5))
-        j = int(k + i + 1 - n * (n - 1) // 2 + (n - i) * ((n - i) - 1) // 2)
-        return float(d[k]), i, j
-    tree = cKDTree(p)
-    dist, nn = tree.query(p, k=2)
-    i = int(np.argmin(dist[:, 1]))
-    j = int(nn[i, 1])
-    return float(dist[i, 1]), min(i, j), max(i, j)

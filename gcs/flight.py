@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 
 from gcs.clock import Clock
-from gcs.control import ControlLoop, LoopResult, PhaseRecord
+from gcs.control import ControlLoop, LoopResult
 from gcs.fleet import Fleet
+from gcs.flight_metrics import PhaseRecord
 from gcs.links.base import Link, LinkError, LinkOptions
 from gcs.links.registry import open_link
 from gcs.recorder import Recorder, to_jsonable
