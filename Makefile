@@ -1,5 +1,5 @@
 # Two commands for a fresh machine:
-#   make demo   set up .venv and fly a full mission in the simulator (with a plot)
+#   make demo   set up .venv, plan and fly a full mission in the simulator, draw its pictures
 #   make test   set up .venv and run the test suite
 PY ?= python3
 VENV := .venv
@@ -18,6 +18,7 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/gcs plan missions/navigation_pentagon.yaml
+	$(BIN)/gcs fly missions/navigation_pentagon.yaml --plot --log flights
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -177,7 +177,7 @@ def _polygon(points: FloatArray) -> FloatArray:
 
 def _title(flight: FlightLog, what: str) -> str:
     name = flight.header.get("mission") or flight.path.stem
-    return f"{name}: {what}"
+    return f"{name}\n{what}"
 
 
 def _top_view(flight: FlightLog, path: Path) -> None:
@@ -237,7 +237,7 @@ def _top_view(flight: FlightLog, path: Path) -> None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m, east)")
     ax.set_ylabel("y (m, north)")
-    ax.set_title(_title(flight, "top view (S = formation at each hold, ■ = start)"))
+    ax.set_title(_title(flight, "top view (S = formation at each hold, ■ = start)"), fontsize=10)
     ax.grid(alpha=0.3)
     ncol = 1 if flight.n <= 12 else 2
     if flight.n <= 24:
