@@ -100,6 +100,7 @@ class SimConfig:
     group: int = 1  # vehicles per socket (0: all behind one)
     speed: float = 1.0  # simulated seconds per wall second
     tick_hz: float = 50.0  # wall-clock rate of the simulation loop
+    step_hz: float = 50.0  # simulated-time rate of the flight logic and stream schedule
     starts: Sequence[Sequence[float]] | None = None  # ENU; default a row 2 m apart along x
     home: GeoOrigin = DEFAULT_HOME  # geodetic position of the world origin
     local_origin: str = "shared"  # "shared": every local frame = world; "start": at each start
@@ -324,21 +325,11 @@ class MavlinkSim:
         w = self.world
         sent = self._sent_by_type
         while True:
-            w.advance_to((time.monotonic() - self._t0_wall) * cfg.speed)
-            t = w.t
-            while self._faults and self._faults[0].at <= t:
-                self._apply(self._faults.pop(0))
-            for ap in self.autopilots:
-                try:
-                    ap.tick()
-                except Exception:  # one vehicle's bug must not stop the others
-                    log.exception("system %d: tick failed", ap.sysid)
-            for k, msgid in self.schedule.due(t):
-                ap = self.autopilots[k]
-                if ap.silent:
-                    continue
-                ap.send(BUILDERS[msgid](ap, self.snapshot()))
-                sent[msgid] = sent.get(msgid, 0) + 1
+            target = (time.monotonic() - self._t0_wall) * cfg.speed
+            # sub-steps of at most 1/step_hz simulated seconds: exact rates at any speed
+            while target - w.t >= w.dt - 1e-9:
+                w.advance_to(min(target, w.t + 1.0 / cfg.step_hz))
+                self._step(w.t, sent)
             now = loop.time()
             if now - last_maintain > 1.0:
                 last_maintain = now
@@ -348,6 +339,21 @@ class MavlinkSim:
             if next_tick < now - 1.0:  # far behind (a stalled machine): do not burst
                 next_tick = now
             await asyncio.sleep(max(next_tick - loop.time(), 0.0))
+
+    def _step(self, t: float, sent: dict[int, int]) -> None:
+        while self._faults and self._faults[0].at <= t:
+            self._apply(self._faults.pop(0))
+        for ap in self.autopilots:
+            try:
+                ap.tick()
+            except Exception:  # one vehicle's bug must not stop the others
+                log.exception("system %d: tick failed", ap.sysid)
+        for k, msgid in self.schedule.due(t):
+            ap = self.autopilots[k]
+            if ap.silent:
+                continue
+            ap.send(BUILDERS[msgid](ap, self.snapshot()))
+            sent[msgid] = sent.get(msgid, 0) + 1
 
     def messages_sent(self) -> dict[str, int]:
         """Telemetry messages sent so far by type name (not counting replies)."""
