@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from gcs.clock import Clock, Ticker, TickStats
 from gcs.fleet import Fleet, status_code
 from gcs.flight_metrics import FlightMetrics, PhaseRecord, PhaseWindows
+from gcs.links.base import LinkError
 from gcs.types import Event, Vec3, VehicleStatus
 
 log = logging.getLogger(__name__)
@@ -169,6 +170,8 @@ class ControlLoop:
         self._failsafe: str | None = None
         self._land_all_at: float | None = None
         self._land_requested: str | None = None
+        self._hold_requested: str | None = None
+        self._held_at: float | None = None
         self._touchdown: float | None = None
         self._completed = False
         self._removed: list[str] = []
@@ -184,6 +187,15 @@ class ControlLoop:
     def stats(self) -> TickStats:
         return self.ticker.stats
 
+    def request_hold(self, reason: str = "abort") -> None:
+        """From the next tick, hold: the plan stops (references frozen where they are, no
+        phase hooks, no re-plans or joins) until ``request_land``."""
+        self._hold_requested = reason
+
+    @property
+    def held(self) -> bool:
+        return self._held_at is not None
+
     def request_land(self, reason: str = "abort") -> None:
         """Land every UAV at the next tick (thread-unsafe; call from the loop's event loop)."""
         self._land_requested = reason
@@ -193,8 +205,13 @@ class ControlLoop:
         self._map_rows()
         first = np.asarray(self.plan.members_at(self.plan.phases[0].t0), dtype=bool)
         ids = [u for u, r, m in zip(self.ids, self._rows, first, strict=True) if r >= 0 and m]
-        for link, group in self.fleet.by_link(ids).items():
-            await link.arm(group)
+        groups = list(self.fleet.by_link(ids).items())
+        results = await asyncio.gather(
+            *(link.arm(group) for link, group in groups), return_exceptions=True
+        )
+        for (link, group), res in zip(groups, results, strict=True):
+            if isinstance(res, BaseException):
+                raise LinkError(f"{link.uri}: arming {', '.join(group)} failed: {res}") from res
         self.fleet.drain_changes()
         self.t0 = self.clock.now() if t0 is None else t0
         self.started.set()
@@ -272,10 +289,15 @@ class ControlLoop:
         if self._land_requested is not None and self._land_all_at is None:
             reason, self._land_requested = self._land_requested, None
             self._land_all(tm, reason)
+        if self._hold_requested is not None and self._held_at is None:
+            self._emit(Event(tm, "hold", detail={"reason": self._hold_requested}))
+            self._held_at = tm
+            self.windows.interrupt()
 
-        self._phases(tm)
-        member = self._membership(tm, present, pos)
-        ref_pos, ref_vel = self._reference(tm)
+        tp = tm if self._held_at is None else self._held_at  # plan time: frozen while held
+        self._phases(tp)
+        member = self._membership(tp, present, pos)
+        ref_pos, ref_vel = self._reference(tp)
         stream = self._streaming(tm, member, present)
 
         events: list[Event] = []
@@ -319,6 +341,8 @@ class ControlLoop:
 
     def _reference(self, tm: float) -> tuple[FloatArray, FloatArray]:
         ref_pos, ref_vel = self.plan.sample(tm)
+        if self._held_at is not None:
+            ref_vel = np.zeros_like(ref_vel)
         leaving = self._st.leaving
         if leaving.any():
             ref_pos = ref_pos.copy()
@@ -538,6 +562,7 @@ class ControlLoop:
                 self._land([self.ids[i]], self._land_time())
         if (
             self.on_removal != "reform"
+            or self._held_at is not None
             or not unplanned  # the plan already re-forms without them
             or self._land_all_at is not None
             or (self._phase is not None and self._phase.kind == "land")
@@ -587,7 +612,7 @@ class ControlLoop:
             return
         self._map_rows()
         i = self.ids.index(uav)
-        if st.launched[i] or st.passive[i] or self._land_all_at is not None:
+        if st.launched[i] or st.passive[i] or self._land_all_at is not None or self.held:
             return
         phase = self._phase
         if phase is None or self._is_final(phase):

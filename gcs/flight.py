@@ -421,6 +421,8 @@ async def run_mission(
     loop = make_loop(spec, plan, fleet, clock, rate=rate, recorder=recorder, on_event=on_event)
     try:
         result = await _fly(spec, loop, fleet, clock, inject_faults, on_start)
+    except LinkError as exc:
+        raise FlightError(str(exc)) from None
     finally:
         if recorder is not None:
             recorder.close()

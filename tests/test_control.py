@@ -377,3 +377,35 @@ async def test_same_seed_gives_identical_logs(tmp_path: Path) -> None:
     first = await run("one", 3)
     assert first == await run("two", 3)
     assert first != await run("three", 4)  # the seed matters: noise differs
+
+
+async def test_hold_freezes_the_plan_until_land() -> None:
+    plan = basic_plan(hold=6.0)
+    rig = Rig(plan)
+    form = plan.phases[1]
+    t_hold = (form.t0 + form.t1) / 2  # mid-transition
+
+    def hold(_: LoopbackLink) -> None:
+        rig.loop.request_hold("operator")
+
+    def land(_: LoopbackLink) -> None:
+        rig.loop.request_land("operator")
+
+    world_at: dict[float, np.ndarray] = {}
+
+    def look(lk: LoopbackLink) -> None:
+        world_at[round(rig.clock.now(), 3)] = lk.world.pos.copy()
+
+    r = await rig.fly(
+        [(t_hold, hold), (t_hold + 2.0, look), (t_hold + 8.0, look), (t_hold + 8.0, land)]
+    )
+    (held,) = rig.of("hold")
+    assert held.t == pytest.approx(t_hold, abs=TICK)
+    frozen = plan.sample(held.t)[0]
+    for pos in world_at.values():  # stays where the plan was when held, not where it went
+        assert np.allclose(pos, frozen, atol=SM)
+    assert not np.allclose(plan.sample(t_hold + 8.0)[0], frozen, atol=SM)
+    # no phase after the hold, one landing for all at the operator's request
+    assert [e.detail["name"] for e in rig.of("phase_start")] == ["takeoff", "form"]
+    assert rig.link.times("land") == [pytest.approx(t_hold + 8.0, abs=TICK)]
+    assert r.completed and r.touchdown is not None and r.touchdown < t_hold + 8.0 + 6.0

@@ -17,10 +17,11 @@ import pytest
 
 from gcs.clock import SimClock
 from gcs.control import ControlLoop
-from gcs.flight import FlightError, FlightReport, build_links, fly
+from gcs.fleet import Fleet
+from gcs.flight import FlightError, FlightReport, build_links, fly, wait_for_fleet
 from gcs.mission import load_mission, parse_mission
 from gcs.recorder import load_log
-from gcs.types import Event
+from gcs.types import Event, Telemetry
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
@@ -295,3 +296,11 @@ async def test_two_sim_links_fly_one_swarm() -> None:
     spec = mission("type: navigation\nname: two\nnavigation: {landmarks: [[1.6, 1.9]]}\n")
     report = await fly(spec, ["sim://?n=2", "sim://"], SimClock(), None, None)
     assert_passed(report)
+
+
+async def test_a_silent_vehicle_is_named() -> None:
+    fleet = Fleet()
+    fleet.on_telemetry(Telemetry("u1", 0.0, (0.5, 0.5, 0.0)))
+    fleet.add("u2")
+    with pytest.raises(FlightError, match="vehicles u2 sent no telemetry within 1 s"):
+        await wait_for_fleet(fleet, ["u1", "u2"], SimClock(), 1.0)
