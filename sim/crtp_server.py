@@ -219,9 +219,14 @@ class CrazyflieSimServer:
         i = ep.index
         if not self.world.alive[i] or self._muted_until[i] > self.world.t:
             return
-        ep.peer = addr  # reply to the most recent sender
-        for reply in self.vehicles[i].handle(data, self.world.t):
-            ep.send(reply)
+        vehicle = self.vehicles[i]
+        dropped = vehicle.counters.malformed + vehicle.counters.unknown
+        replies = vehicle.handle(data, self.world.t)
+        if vehicle.counters.malformed + vehicle.counters.unknown == dropped:
+            ep.peer = addr  # LogData goes to the most recent sender of a valid packet
+        if ep.transport is not None:
+            for reply in replies:
+                ep.transport.sendto(reply, addr)
 
     async def _run_ticks(self) -> None:
         period = 1.0 / self.rate

@@ -384,17 +384,24 @@ class CrazyflieLink(Link):
         start = {v.id: v.samples for v in vehicles}
         deadline = self.clock.now() + timeout
 
+        checked = [
+            v for v in vehicles if v.session is not None and v.session.logs("supervisor.info")
+        ]
+
         def pending() -> list[VehicleState]:
             return [
-                v for v in vehicles
-                if v.bits is not None and not (v.samples > start[v.id] and ok(v.bits))
+                v for v in checked
+                if not (v.samples > start[v.id] and v.bits is not None and ok(v.bits))
             ]  # fmt: skip
 
         while pending() and self.clock.now() < deadline:
             await self.clock.sleep(min(0.02, 1.0 / self.rate))
         late = pending()
         if late:
-            detail = ", ".join(f"{v.id} (supervisor bits {v.bits:#06x})" for v in late)
+            detail = ", ".join(
+                f"{v.id} (supervisor bits {'none' if v.bits is None else f'{v.bits:#06x}'})"
+                for v in late
+            )
             raise LinkError(f"{self.uri}: {detail} {what}")
 
     # ------------------------------------------------------------ streaming

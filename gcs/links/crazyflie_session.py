@@ -104,6 +104,7 @@ class CrazyflieSession:
         self._failure: str | None = None
         self._connected = threading.Event()
         self._full = threading.Event()
+        self._first_data = threading.Event()
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------- open
@@ -196,13 +197,19 @@ class CrazyflieSession:
             started.append(ev)
         for ev in started:
             self._wait(ev, deadline, timeout, "starting the state log blocks")
+        self._wait(self._first_data, deadline, timeout, "waiting for the first log data")
 
     def _on_data(self, timestamp: int, data: dict[str, float], conf: Any) -> None:
         self.log_packets += 1
+        self._first_data.set()
         try:
             self.on_log(conf.name, timestamp, data)
         except Exception:  # never let a bug stop cflib's receive thread
             log.exception("%s: log data handler failed", self.uri)
+
+    def logs(self, name: str) -> bool:
+        """Is variable ``name`` in one of the state log blocks?"""
+        return any(name in block for block in self.blocks)
 
     # -------------------------------------------------------------- commands
     def send(self, fn: Callable[[Any], None]) -> bool:
@@ -226,6 +233,7 @@ class CrazyflieSession:
             cf, self.cf = self.cf, None
         self._connected.set()
         self._full.set()
+        self._first_data.set()
         if cf is None:
             return
         incoming = getattr(cf, "incoming", None)
