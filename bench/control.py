@@ -19,6 +19,7 @@ import contextlib
 import math
 import os
 import platform
+import statistics
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -124,15 +125,19 @@ def tick_cost(n: int, ticks: int) -> dict[str, float]:
         pos = ref + rng.normal(0.0, 0.003, ref.shape)
         fleet.on_telemetry_arrays(ids, t, pos, vel, np.zeros(n), np.full(n, 0.9), code)
 
-    feeds = []
-    t0 = time.perf_counter()
-    for k in range(ticks):
-        t = t_mid + k * 1e-4
-        f0 = time.perf_counter()
-        feed(t)
-        feeds.append(time.perf_counter() - f0)
-        loop._tick(t)
-    total = (time.perf_counter() - t0 - sum(feeds)) / ticks
+    batches = []
+    k = 0
+    for _ in range(5):  # median of 5 batches: robust on a loaded machine
+        spent = 0.0
+        for _ in range(max(ticks // 5, 1)):
+            k += 1
+            t = t_mid + k * 1e-4
+            feed(t)
+            s0 = time.perf_counter()
+            loop._tick(t)
+            spent += time.perf_counter() - s0
+        batches.append(spent / max(ticks // 5, 1))
+    total = statistics.median(batches)
 
     # stages, on the same state
     snap_t = timed(lambda: fleet.snapshot(), ticks)
@@ -155,11 +160,16 @@ def tick_cost(n: int, ticks: int) -> dict[str, float]:
 
 
 def timed(fn: Any, reps: int) -> float:
+    """Median seconds per call over 5 batches."""
     fn()
-    t = time.perf_counter()
-    for _ in range(reps):
-        fn()
-    return (time.perf_counter() - t) / reps
+    per = max(reps // 5, 1)
+    batches = []
+    for _ in range(5):
+        t = time.perf_counter()
+        for _ in range(per):
+            fn()
+        batches.append((time.perf_counter() - t) / per)
+    return statistics.median(batches)
 
 
 async def jitter_run(seconds: float, n: int = 10) -> dict[str, float]:

@@ -610,7 +610,8 @@ class ControlLoop:
         if uav not in self.ids:
             self._emit(Event(tm, "unknown_vehicle", uav, {"note": "not in the plan; ignored"}))
             return
-        self._map_rows()
+        if self.fleet.version != self._fleet_version:
+            self._map_rows()
         i = self.ids.index(uav)
         if st.launched[i] or st.passive[i] or self._land_all_at is not None or self.held:
             return

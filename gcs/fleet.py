@@ -112,6 +112,9 @@ class Fleet:
         self._present = np.zeros(cap, dtype=bool)
         self.version = 0  # bumped whenever a vehicle is added or removed, or changes link
         self.changes: list[tuple[str, bool, str]] = []  # (uav, present, reason), drained by users
+        self._owner_version = -1
+        self._owner = np.zeros(0, dtype=np.intp)
+        self._id_array = np.zeros(0, dtype=object)
 
     # -- registry ---------------------------------------------------------------------------
 
@@ -304,16 +307,28 @@ class Fleet:
             groups.setdefault(link, []).append(u)
         return groups
 
+    def _owners(self) -> tuple[IntArray, NDArray[np.object_]]:
+        """Per row: index of the owning link in ``links`` (-1: none), and the ids as an array;
+        cached until the registry changes."""
+        if self._owner_version != self.version or len(self._owner) != len(self._ids):
+            self._owner = np.array(
+                [self._links.index(lk) if lk is not None else -1 for lk in self._link],
+                dtype=np.intp,
+            )
+            self._id_array = np.array(self._ids, dtype=object)
+            self._owner_version = self.version
+        return self._owner, self._id_array
+
     def rows_by_link(self, rows: IntArray) -> list[tuple[Link, IntArray]]:
         """Group fleet ``rows`` by owning link: ``[(link, rows of that link), ...]``."""
         rows = np.asarray(rows, dtype=np.intp)
         if len(rows) == 0:
             return []
-        if len(self._links) == 1 and all(self._link[r] is self._links[0] for r in rows):
-            return [(self._links[0], rows)]
-        owner = np.array([self._links.index(lk) if lk else -1 for lk in self._link], dtype=np.intp)
-        out: list[tuple[Link, IntArray]] = []
+        owner, _ = self._owners()
         own = owner[rows]
+        if len(self._links) == 1:
+            return [(self._links[0], rows[own == 0])] if np.any(own == 0) else []
+        out: list[tuple[Link, IntArray]] = []
         for k, link in enumerate(self._links):
             sel = rows[own == k]
             if len(sel):
@@ -328,13 +343,14 @@ class Fleet:
         rows = np.asarray(rows, dtype=np.intp)
         yaw_arr = np.zeros(len(rows)) if yaw is None else np.asarray(yaw, dtype=float)
         groups = self.rows_by_link(rows)
+        _, id_array = self._owners()
         for link, sel in groups:
-            if len(groups) == 1:
+            if len(sel) == len(rows):
                 p, v, y = pos, vel, yaw_arr
             else:
                 mask = np.isin(rows, sel)
                 p, v, y = pos[mask], vel[mask], yaw_arr[mask]
-            ids = [self._ids[r] for r in sel]
+            ids = id_array[sel].tolist()
             fast = getattr(link, "send_setpoint_arrays", None)
             if fast is not None:
                 fast(ids, p, v, y)

@@ -116,8 +116,9 @@ class FlightMetrics:
     ) -> None:
         idx = np.flatnonzero(flying & np.all(np.isfinite(pos), axis=1))
         if len(idx) >= 2:
-            d, a, b = min_pair(pos[idx])
-            if d < self.min_separation:
+            found = closer_pair(pos[idx], self.min_separation)
+            if found is not None:
+                d, a, b = found
                 self.min_separation = d
                 self.min_separation_at = (tm, self.ids[idx[a]], self.ids[idx[b]])
         if stream.any():
@@ -136,6 +137,26 @@ class FlightMetrics:
         if dev[k] <= 0.0:
             return 0.0, None
         return float(dev[k]), (float(self.deviation_t[k]), self.ids[k])
+
+
+def closer_pair(p: FloatArray, below: float) -> tuple[float, int, int] | None:
+    """The closest pair of rows of p if it is closer than ``below``, else None.
+
+    Large sets use a k-d tree and look only at pairs closer than ``below`` (usually none once a
+    flight's minimum is known), which is cheaper than a full nearest-neighbour query.
+    """
+    if len(p) <= 96 or not np.isfinite(below):
+        d, i, j = min_pair(p)
+        return (d, i, j) if d < below else None
+    pairs = cKDTree(p).query_pairs(below, output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+    k = int(np.argmin(d))
+    if not d[k] < below:
+        return None
+    i, j = int(pairs[k, 0]), int(pairs[k, 1])
+    return float(d[k]), min(i, j), max(i, j)
 
 
 def min_pair(p: FloatArray) -> tuple[float, int, int]:
