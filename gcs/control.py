@@ -103,6 +103,7 @@ class _State:
     leaving: BoolArray = field(init=False)  # dropped by the plan, holding until it is removed
     hold_pos: FloatArray = field(init=False)
     landing: BoolArray = field(init=False)  # land commanded
+    join_at: FloatArray = field(init=False)  # unscheduled joiner: re-plan with it at this time
     ever_removed: BoolArray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -112,6 +113,7 @@ class _State:
         self.leaving = np.zeros(self.n, dtype=bool)
         self.hold_pos = np.full((self.n, 3), np.nan)
         self.landing = np.zeros(self.n, dtype=bool)
+        self.join_at = np.full(self.n, np.inf)
         self.ever_removed = np.zeros(self.n, dtype=bool)
 
 
@@ -295,6 +297,8 @@ class ControlLoop:
             self.windows.interrupt()
 
         tp = tm if self._held_at is None else self._held_at  # plan time: frozen while held
+        if self._held_at is None and self._land_all_at is None:
+            self._due_joins(tm, pos)
         self._phases(tp)
         member = self._membership(tp, present, pos)
         ref_pos, ref_vel = self._reference(tp)
@@ -325,7 +329,8 @@ class ControlLoop:
 
         flying = self._in_swarm(member) & present
         self.metrics.update(tm, pos, ref_pos, flying, stream)
-        for e in self.windows.update(tm, pos, flying & ~st.leaving):
+        judged = flying & ~st.leaving & ~np.isfinite(st.join_at)  # not a joiner still climbing
+        for e in self.windows.update(tm, pos, judged):
             self._emit(e)
         if self.recorder is not None:
             self.recorder.tick(tm, self.ids, ref_pos, pos, cmd_pos, flying)
@@ -573,10 +578,10 @@ class ControlLoop:
     def _replan(self, tm: float, pos: FloatArray, reason: str, uavs: Sequence[str]) -> bool:
         st = self._st
         assert self.replan is not None
-        members_now = self.plan.members_at(tm) | ~st.launched & (self._rows >= 0)
-        keep = ~st.passive & members_now & np.all(np.isfinite(pos), axis=1)
-        if reason != "join":
-            keep &= st.launched
+        member = np.asarray(self.plan.members_at(tm), dtype=bool)
+        keep = self._in_swarm(member) & np.all(np.isfinite(pos), axis=1)
+        keep |= np.isin(np.array(self.ids), list(uavs)) & (reason == "join")
+        keep &= ~st.passive
         members = [self.ids[i] for i in np.flatnonzero(keep)]
         live = {self.ids[i]: tuple(float(v) for v in pos[i]) for i in np.flatnonzero(keep)}
         try:
@@ -637,15 +642,33 @@ class ControlLoop:
         if self.replan is None:
             self._emit(Event(tm, "unknown_vehicle", uav, {"note": "no re-planner; ignored"}))
             return
-        snap = self.fleet.snapshot()
-        live_pos = pos.copy()
-        live_pos[i] = snap.pos[self._rows[i]]
-        if not self._replan(tm, live_pos, "join", [uav]):
-            return
-        self._prev_member = np.asarray(self.plan.members_at(tm), dtype=bool)
+        # Not (or no longer) scheduled: climb where it is, then re-plan for n + 1 from the air.
         self._joined.append(uav)
         self._emit(Event(tm, "joined", uav, {"scheduled": False}))
-        self._launch_joiner(i, tm, live_pos[i])
+        where = self.fleet.snapshot().pos[self._rows[i]]
+        st.launched[i] = True
+        if np.isfinite(where[2]) and where[2] > 2 * GROUND_Z:
+            st.join_at[i] = tm  # already in the air
+            return
+        ref, _ = self.plan.sample(tm)
+        flying = self._in_swarm(np.asarray(self.plan.members_at(tm), dtype=bool))
+        alt = float(np.median(ref[flying, 2])) if flying.any() else float(np.max(ref[:, 2]))
+        first = self.plan.phases[0]
+        climb = max(float(first.t1) - float(first.t0), 1.0)
+        st.join_at[i] = tm + climb
+        self._takeoff(np.array([i]), np.full(self.n, alt), climb, arm=True)
+
+    def _due_joins(self, tm: float, pos: FloatArray) -> None:
+        """Joiners whose climb is over enter the swarm through a re-plan for n + 1."""
+        st = self._st
+        due = np.flatnonzero(st.join_at <= tm)
+        if len(due) == 0:
+            return
+        st.join_at[due] = np.inf
+        due = due[~st.passive[due]]
+        if len(due) and self._replan(tm, pos, "join", [self.ids[i] for i in due]):
+            st.stream_from[due] = tm
+            self._prev_member = np.asarray(self.plan.members_at(tm), dtype=bool)
 
     def _launch_joiner(self, i: int, tm: float, where: FloatArray) -> None:
         """Arm and take off the joiner along its planned climb, then stream its setpoints."""

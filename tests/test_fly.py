@@ -168,6 +168,29 @@ faults:
     assert [e.kind for e in events].index("fault") < [e.kind for e in events].index("joined")
 
 
+async def test_late_uav_climbs_then_joins_by_replan() -> None:
+    """It appears after its scheduled join: climbs where it is, then the swarm re-plans."""
+    spec = parse_mission(
+        FLEET5.replace("  - {id: u5, start: [2.5, 1.5]}\n", "").replace("pentagon", "square")
+        + """
+type: add_uav
+name: late
+add_uav: {id: u5, start: [2.6, 2.6], after: 5, hold: 8, formation: {kind: pentagon}}
+faults:
+  - {at: 14.0, uav: u5, kind: add, pos: [2.6, 2.6, 0.0]}
+""",
+        source="late.yaml",
+    )
+    report = await run(spec)
+    assert_passed(report)
+    (joined,) = report.events_of("joined")
+    assert joined.t == pytest.approx(14.0, abs=TICK) and joined.detail["scheduled"] is False
+    (replan,) = report.events_of("replan")
+    assert replan.detail["reason"] == "join" and "u5" in replan.detail["members"]
+    assert replan.t > joined.t  # after its climb
+    assert report.max_deviation < spec.monitor.sm
+
+
 async def test_gust_from_the_file_is_corrected() -> None:
     spec = mission(
         """
