@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import sys
 
 import numpy as np
 
@@ -110,9 +111,12 @@ def run(args: argparse.Namespace) -> int:
         server = build_server(args)
         server.bind()
     except (ValueError, OSError) as exc:
-        print(f"error: {exc}")
+        print(f"python -m sim crazyflie: {exc}", file=sys.stderr)
         return 2
-    print(f"{server.world.n} simulated Crazyflies: {server.uri_range} (speed {server.speed:g}x)")
+    print(
+        f"{server.world.n} simulated Crazyflies: {server.uri_range} (speed {server.speed:g}x)",
+        flush=True,
+    )
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(server.serve())
     return 0
