@@ -12,9 +12,11 @@ ends, and gets ``link.land`` at the start of the "land" phase. Link commands run
 slow acknowledgement never stalls the tick; a failed command is an event and lands the swarm.
 
 Removal: the UAV goes passive (commanded to land, no more setpoints); the others keep their
-slots (``on_removal="hold"``) or re-form through ``replan`` (``"reform"``). Join: a vehicle of the
-plan that appears on a link later is armed, taken off and added through ``replan``. A health
-failsafe (low battery) or ``request_land`` lands every UAV. A lost link counts as a removal.
+slots (``on_removal="hold"``) or re-form through ``replan`` (``"reform"``). Join: a UAV the plan
+takes in later is taken off at its join phase, a late or unplanned one climbs and then joins
+through ``replan`` (``gcs.control_changes``). A health failsafe (low battery), a failed link
+command or ``request_land`` lands every UAV; ``request_hold`` freezes the plan. A lost link
+counts as a removal. Phase hooks and commands: ``gcs.control_phases``.
 
 Per-tick work is vectorised over UAVs (numpy arrays in plan order); only events loop in Python.
 """
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable, Coroutine, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -31,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.clock import Clock, Ticker, TickStats
+from gcs.control_changes import GROUND_Z, SwarmChanges
+from gcs.control_phases import PhaseHooks
 from gcs.fleet import Fleet, status_code
 from gcs.flight_metrics import FlightMetrics, PhaseRecord, PhaseWindows
 from gcs.links.base import LinkError
@@ -44,7 +48,6 @@ BoolArray = NDArray[np.bool_]
 _GROUND_CODES = np.array(
     [status_code(s) for s in (VehicleStatus.IDLE, VehicleStatus.ARMED, VehicleStatus.LANDED)]
 )
-GROUND_Z = 0.05  # m: below this a vehicle without a ground status counts as landed
 
 
 class PlanLike(Protocol):
@@ -117,7 +120,7 @@ class _State:
         self.ever_removed = np.zeros(self.n, dtype=bool)
 
 
-class ControlLoop:
+class ControlLoop(PhaseHooks, SwarmChanges):
     """Flies ``plan`` with the vehicles of ``fleet`` (see the module docstring)."""
 
     def __init__(
@@ -385,146 +388,6 @@ class ControlLoop:
         self._rows = self.fleet.indices(self.ids)
         self._fleet_version = self.fleet.version
 
-    # -- phases and hooks -------------------------------------------------------------------
-
-    def _phases(self, tm: float) -> None:
-        phase = self.plan.phase_at(tm)
-        key = (phase.name, float(phase.t0))
-        if key == self._phase_key:
-            return
-        self._phase_key = key
-        self._phase = phase
-        self._emit(
-            Event(
-                tm,
-                "phase_start",
-                detail={
-                    "name": phase.name,
-                    "kind": phase.kind,
-                    "t0": float(phase.t0),
-                    "t1": float(phase.t1),
-                    "limit": phase.limit,
-                },
-            )
-        )
-        record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
-        goal, _ = self.plan.sample(float(phase.t1))
-        vertical = phase.kind in ("takeoff", "land")
-        movers = self._phase_uavs(phase, tm) if vertical else None
-        self.windows.open(record, goal, movers, vertical)
-        if self._land_all_at is not None:
-            return
-        if phase.kind == "takeoff":
-            self._takeoff_phase(tm, phase)
-        elif phase.kind == "land":
-            self._land_phase(tm, phase)
-
-    def _phase_uavs(self, phase: Any, tm: float) -> BoolArray:
-        """Which UAVs a take-off or land phase moves (``Phase.uavs``; None = every member)."""
-        uavs = getattr(phase, "uavs", None)
-        if uavs is None:
-            return np.asarray(self.plan.members_at(max(tm, float(phase.t0))), dtype=bool).copy()
-        return np.isin(np.array(self.ids), list(uavs))
-
-    def _takeoff_phase(self, tm: float, phase: Any) -> None:
-        st = self._st
-        end = float(phase.t1)
-        movers = self._phase_uavs(phase, tm)
-        member = np.asarray(self.plan.members_at(end), dtype=bool)
-        known = self._rows >= 0
-        # Members already in the air hold by themselves and stream once the climb is over.
-        airborne = member & ~movers & known & ~st.launched & ~st.passive
-        st.launched[airborne] = True
-        st.stream_from[airborne] = end
-        todo = movers & known & ~st.launched & ~st.passive
-        if not todo.any():
-            return
-        goal, _ = self.plan.sample(end)
-        first = not st.launched.any()
-        if not first:
-            for i in np.flatnonzero(todo):
-                self._joined.append(self.ids[i])
-                self._emit(Event(tm, "joined", self.ids[i], {"scheduled": True}))
-        st.launched[todo] = True
-        st.stream_from[todo] = end
-        self._takeoff(np.flatnonzero(todo), goal[:, 2], max(end - tm, 0.0), arm=not first)
-
-    def _takeoff(
-        self, idx: NDArray[np.intp], altitude: FloatArray, duration: float, arm: bool = False
-    ) -> None:
-        """One take-off call per link and altitude (to the centimetre); ``arm`` first."""
-        alts = np.round(altitude[idx], 2)
-        for alt in np.unique(alts):
-            group = [self.ids[i] for i in idx[alts == alt]]
-            for link, uavs in self.fleet.by_link(group).items():
-                self._command(
-                    self._arm_takeoff(link, uavs, float(alt), duration, arm), f"takeoff {uavs}"
-                )
-
-    @staticmethod
-    async def _arm_takeoff(
-        link: Any, uavs: list[str], alt: float, duration: float, arm: bool
-    ) -> None:
-        if arm:
-            await link.arm(uavs)
-        await link.takeoff(uavs, alt, duration)
-
-    def _is_final(self, phase: Any) -> bool:
-        return phase is not None and phase is self.plan.phases[-1]
-
-    def _land_phase(self, tm: float, phase: Any) -> None:
-        st = self._st
-        todo = self._phase_uavs(phase, tm) & st.launched & ~st.passive & ~st.landing
-        if self._is_final(phase):
-            todo = st.launched & ~st.passive & ~st.landing
-        st.landing[todo] = True
-        duration = max(float(phase.t1) - tm, 0.1)
-        self._land([self.ids[i] for i in np.flatnonzero(todo)], duration)
-
-    def _land(self, uavs: Sequence[str], duration: float) -> None:
-        for link, group in self.fleet.by_link(uavs).items():
-            self._command(link.land(group, duration), f"land {group}")
-
-    def _land_time(self) -> float:
-        if self.land_duration is not None:
-            return self.land_duration
-        for phase in reversed(list(self.plan.phases)):
-            if phase.kind == "land":
-                return max(float(phase.t1) - float(phase.t0), 0.5)
-        return 5.0
-
-    def _land_all(self, tm: float, reason: str) -> None:
-        st = self._st
-        self._land_all_at = tm
-        self._emit(Event(tm, "land_all", detail={"reason": reason}))
-        todo = st.launched & ~st.passive & ~st.landing
-        st.landing[:] = True
-        self._land([self.ids[i] for i in np.flatnonzero(todo)], self._land_time())
-        self.windows.interrupt()
-
-    def _command(self, coro: Coroutine[Any, Any, None], what: str) -> None:
-        async def run() -> None:
-            try:
-                await coro
-            except asyncio.CancelledError:
-                raise
-            except Exception as exc:
-                self._command_errors.append(f"{what}: {exc}")
-                self._emit(
-                    Event(self.t, "command_failed", detail={"command": what, "error": str(exc)})
-                )
-                if self._land_all_at is None:
-                    self._failsafe = self._failsafe or "command_failed"
-                    self._land_requested = "command failed"
-
-        task = asyncio.get_running_loop().create_task(run())
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
-
-    async def _drain_tasks(self) -> None:
-        if self._tasks:
-            await asyncio.gather(*list(self._tasks), return_exceptions=True)
-
     # -- events -----------------------------------------------------------------------------
 
     def _emit(self, event: Event) -> None:
@@ -533,169 +396,6 @@ class ControlLoop:
             self.recorder.event(event)
         if self.on_event is not None:
             self.on_event(event)
-
-    def _handle(
-        self, events: Sequence[Event], tm: float, pos: FloatArray, present: BoolArray
-    ) -> bool:
-        """React to monitor events; True if the plan changed."""
-        st = self._st
-        index = {u: i for i, u in enumerate(self.ids)}
-        removed: list[int] = []
-        for e in events:
-            self._emit(e)
-            i = index.get(e.uav) if e.uav is not None else None
-            if e.kind in ("removal", "link_lost") and i is not None and not st.passive[i]:
-                removed.append(i)
-            elif (
-                e.kind == "low_battery"
-                and e.detail.get("failsafe", "land") == "land"
-                and self._land_all_at is None
-            ):
-                self._failsafe = f"low battery on {e.uav}"
-                self._emit(Event(tm, "failsafe", e.uav, {"action": "land", "cause": e.kind}))
-                self._land_all(tm, "low battery")
-        if not removed:
-            return False
-        unplanned = [self.ids[i] for i in removed if not st.leaving[i]]
-        for i in removed:
-            st.passive[i] = True
-            st.leaving[i] = False
-            st.ever_removed[i] = True
-            self._removed.append(self.ids[i])
-            if present[i] and st.launched[i] and not st.landing[i]:
-                st.landing[i] = True
-                self._land([self.ids[i]], self._land_time())
-        if (
-            self.on_removal != "reform"
-            or self._held_at is not None
-            or not unplanned  # the plan already re-forms without them
-            or self._land_all_at is not None
-            or (self._phase is not None and self._phase.kind == "land")
-        ):
-            return False
-        return self._replan(tm, pos, "removal", unplanned)
-
-    def _replan(self, tm: float, pos: FloatArray, reason: str, uavs: Sequence[str]) -> bool:
-        st = self._st
-        assert self.replan is not None
-        member = np.asarray(self.plan.members_at(tm), dtype=bool)
-        keep = self._in_swarm(member) & np.all(np.isfinite(pos), axis=1)
-        keep |= np.isin(np.array(self.ids), list(uavs)) & (reason == "join")
-        keep &= ~st.passive
-        members = [self.ids[i] for i in np.flatnonzero(keep)]
-        live = {self.ids[i]: tuple(float(v) for v in pos[i]) for i in np.flatnonzero(keep)}
-        try:
-            plan = self.replan(self.plan, tm, live, members)
-        except Exception as exc:
-            log.error("re-plan after %s of %s failed: %s", reason, uavs, exc)
-            self._emit(Event(tm, "replan_failed", detail={"reason": reason, "error": str(exc)}))
-            return False
-        if tuple(plan.uav_ids) != self.ids:
-            raise ValueError("a re-plan must keep the plan's uav_ids")
-        self.plan = plan
-        self._emit(
-            Event(
-                tm,
-                "replan",
-                detail={
-                    "reason": reason,
-                    "uavs": list(uavs),
-                    "members": members,
-                    "makespan": float(plan.makespan),
-                },
-            )
-        )
-        self.windows.interrupt()
-        self._phase_key = None
-        self._phases(tm)
-        return True
-
-    def _on_appeared(self, uav: str, tm: float, pos: FloatArray) -> None:
-        st = self._st
-        if uav not in self.ids:
-            self._emit(Event(tm, "unknown_vehicle", uav, {"note": "not in the plan; ignored"}))
-            return
-        if self.fleet.version != self._fleet_version:
-            self._map_rows()
-        i = self.ids.index(uav)
-        if st.launched[i] or st.passive[i] or self._land_all_at is not None or self.held:
-            return
-        phase = self._phase
-        if phase is None or self._is_final(phase):
-            return  # present for the first take-off, or too late to join
-        if phase.kind == "takeoff" and self._phase_uavs(phase, tm)[i]:
-            # Appeared during its own climb: take off for the rest of the phase.
-            end = float(phase.t1)
-            goal, _ = self.plan.sample(end)
-            st.launched[i] = True
-            st.stream_from[i] = end
-            self._joined.append(uav)
-            self._emit(Event(tm, "joined", uav, {"scheduled": True}))
-            self._takeoff(np.array([i]), goal[:, 2], max(end - tm, 0.5), arm=True)
-            return
-        traj = self.plan.trajectory
-        later = traj.member[:, i] & (traj.times[1:] > tm)
-        now_member = bool(self.plan.members_at(tm)[i])
-        if later.any() and not now_member:
-            self._emit(Event(tm, "appeared", uav, {"join_at": float(traj.times[:-1][later][0])}))
-            return  # the plan takes it in at its scheduled time
-        if self.replan is None:
-            self._emit(Event(tm, "unknown_vehicle", uav, {"note": "no re-planner; ignored"}))
-            return
-        # Not (or no longer) scheduled: climb where it is, then re-plan for n + 1 from the air.
-        self._joined.append(uav)
-        self._emit(Event(tm, "joined", uav, {"scheduled": False}))
-        where = self.fleet.snapshot().pos[self._rows[i]]
-        st.launched[i] = True
-        if np.isfinite(where[2]) and where[2] > 2 * GROUND_Z:
-            st.join_at[i] = tm  # already in the air
-            return
-        ref, _ = self.plan.sample(tm)
-        flying = self._in_swarm(np.asarray(self.plan.members_at(tm), dtype=bool))
-        alt = float(np.median(ref[flying, 2])) if flying.any() else float(np.max(ref[:, 2]))
-        first = self.plan.phases[0]
-        climb = max(float(first.t1) - float(first.t0), 1.0)
-        st.join_at[i] = tm + climb
-        self._takeoff(np.array([i]), np.full(self.n, alt), climb, arm=True)
-
-    def _due_joins(self, tm: float, pos: FloatArray) -> None:
-        """Joiners whose climb is over enter the swarm through a re-plan for n + 1."""
-        st = self._st
-        due = np.flatnonzero(st.join_at <= tm)
-        if len(due) == 0:
-            return
-        st.join_at[due] = np.inf
-        due = due[~st.passive[due]]
-        if len(due) and self._replan(tm, pos, "join", [self.ids[i] for i in due]):
-            st.stream_from[due] = tm
-            self._prev_member = np.asarray(self.plan.members_at(tm), dtype=bool)
-
-    def _launch_joiner(self, i: int, tm: float, where: FloatArray) -> None:
-        """Arm and take off the joiner along its planned climb, then stream its setpoints."""
-        st = self._st
-        st.launched[i] = True
-        uav = self.ids[i]
-        link = self.fleet.link_of(uav)
-        if np.isfinite(where[2]) and where[2] > 2 * GROUND_Z:
-            st.stream_from[i] = tm  # already in the air
-            return
-        traj = self.plan.trajectory
-        times, end = traj.times, traj.end
-        alt = float(np.max(end[:, i, 2]))
-        t_up = tm + 1.0
-        for k in range(len(times) - 1):
-            if times[k + 1] > tm and end[k, i, 2] >= 0.95 * alt:
-                t_up = float(times[k + 1])
-                break
-        st.stream_from[i] = t_up
-        if link is None:
-            return
-
-        async def go() -> None:
-            await link.arm([uav])
-            await link.takeoff([uav], alt, max(t_up - tm, 0.5))
-
-        self._command(go(), f"join take-off {uav}")
 
     def _done(self, tm: float, pos: FloatArray, status: NDArray[Any], flying: BoolArray) -> bool:
         st = self._st
