@@ -38,6 +38,8 @@ __all__ = [
     "fly",
     "live_starts",
     "make_loop",
+    "make_report",
+    "plan_summary",
     "run_mission",
     "wait_for_fleet",
 ]
