@@ -65,6 +65,7 @@ class Fault:
     sysid: int
     at: float
     value: tuple[float, float, float] | None = None
+    duration: float = 1.0  # gust length, s
 
     @classmethod
     def parse(cls, text: str) -> Fault:
@@ -106,6 +107,7 @@ class SimConfig:
     local_origin: str = "shared"  # "shared": every local frame = world; "start": at each start
     signing_key: bytes | None = None
     faults: Sequence[Fault] = ()
+    fault_epoch: str = "start"  # fault times count from "start" or from the first "arm"
     params: VehicleParams = field(default_factory=VehicleParams)
     arena: Any = None
     seed: int = 0
@@ -123,6 +125,8 @@ class SimConfig:
             raise ValueError(f"speed must be a positive factor, got {self.speed}")
         if self.group < 0:
             raise ValueError(f"group must be >= 0 vehicles per socket, got {self.group}")
+        if self.fault_epoch not in ("start", "arm"):
+            raise ValueError(f"fault epoch must be 'start' or 'arm', got {self.fault_epoch!r}")
         if self.local_origin not in ("shared", "start"):
             raise ValueError(f"local origin must be 'shared' or 'start', got {self.local_origin!r}")
         if self.starts is not None and len(self.starts) != self.count:
@@ -153,6 +157,7 @@ class MavlinkSim:
         self._snap: Snapshot | None = None
         self._task: asyncio.Task[None] | None = None
         self._faults = sorted(cfg.faults, key=lambda f: f.at)
+        self._fault_t0: float | None = 0.0 if cfg.fault_epoch == "start" else None
         self._t0_wall = 0.0
         self._sent_by_type: dict[int, int] = {}
         for k in range(cfg.count):
@@ -251,7 +256,7 @@ class MavlinkSim:
         elif f.kind == "carry_away":
             self.world.carry_away(i, f.value)
         elif f.kind == "gust":
-            self.world.gust(i, f.value, 1.0)
+            self.world.gust(i, f.value, f.duration)
 
     # ------------------------------------------------------------------ traffic
     def _sender(self, k: int) -> Any:
@@ -341,7 +346,11 @@ class MavlinkSim:
             await asyncio.sleep(max(next_tick - loop.time(), 0.0))
 
     def _step(self, t: float, sent: dict[int, int]) -> None:
-        while self._faults and self._faults[0].at <= t:
+        if self._fault_t0 is None and self.world.armed.any():
+            self._fault_t0 = t  # a mission starts when its first vehicle arms
+        while (
+            self._faults and self._fault_t0 is not None and self._faults[0].at <= t - self._fault_t0
+        ):
             self._apply(self._faults.pop(0))
         for ap in self.autopilots:
             try:
@@ -407,7 +416,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--signing-key", help="64 hex digits: require MAVLink 2 signing")
     parser.add_argument(
         "--fault", action="append", default=[], metavar="KIND:SYSID@T[=X,Y,Z]",
-        help=f"inject a fault at simulated time T; KIND in {', '.join(FAULT_KINDS)}",
+        help=f"inject a fault at simulated time T (from the first arming with --mission); "
+        f"KIND in {', '.join(FAULT_KINDS)}",
     )  # fmt: skip
     parser.add_argument("--duration", type=float, default=None, help="stop after N wall seconds")
     parser.add_argument("--seed", type=int, default=0)
@@ -417,6 +427,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     starts = args.starts
     arena = None
     count = args.count
+    faults = [Fault.parse(f) for f in args.fault]
     if args.mission:
         from gcs.mission import load_mission
 
@@ -425,6 +436,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         arena = spec.arena
         if args.count in (None, 1) or args.count == len(starts):
             count = len(starts)
+        faults.extend(mission_faults(spec))
     key = parse_signing_key(args.signing_key) if args.signing_key else None
     return SimConfig(
         count=count,
@@ -440,10 +452,29 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         home=GeoOrigin.parse(args.home) if args.home else DEFAULT_HOME,
         local_origin=args.local_origin,
         signing_key=key,
-        faults=[Fault.parse(f) for f in args.fault],
+        faults=faults,
+        fault_epoch="arm" if args.mission else "start",
         arena=arena,
         seed=args.seed,
     )
+
+
+def mission_faults(spec: Any) -> list[Fault]:
+    """A mission file's simulator faults, timed from the first arming (the mission start)."""
+    ids = list(spec.uav_ids)
+    out = []
+    for f in spec.faults:
+        if f.kind == "add" or f.uav not in ids:
+            log.warning("mission fault %s on %s is not simulated over MAVLink", f.kind, f.uav)
+            continue
+        sysid = ids.index(f.uav) + 1
+        if f.kind == "carry_away":
+            out.append(Fault("carry_away", sysid, f.at, tuple(f.to)))
+        elif f.kind == "gust":
+            out.append(Fault("gust", sysid, f.at, tuple(f.accel), f.duration or 1.0))
+        else:
+            out.append(Fault(f.kind, sysid, f.at))
+    return out
 
 
 async def _serve(cfg: SimConfig, duration: float | None) -> None:

@@ -384,6 +384,7 @@ class MavlinkLink(Link):
             v.rejoin = 0
             v.hold = None
             v.ramp = None
+            self._tracker.fail(v.sysid, reason)
         if v.uav is not None and self._sink is not None and self._assigned:
             log.info("%s (system %d) %s: %s", v.uav, v.sysid, "back" if present else "lost", reason)
             self._sink.on_presence(v.uav, present, reason)

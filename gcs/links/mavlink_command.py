@@ -38,6 +38,10 @@ class CommandError(LinkError):
         self.result = result  # None: no acknowledgement
 
 
+class _Lost(Exception):
+    """Internal: the vehicle was declared lost while a command waited for its ACK."""
+
+
 def command_name(command: int) -> str:
     name = enum_name("MAV_CMD", command)
     return name.removeprefix("MAV_CMD_")
@@ -58,6 +62,12 @@ class CommandTracker:
         self._waiting: dict[tuple[int, int], asyncio.Future[int]] = {}
         self._locks: dict[tuple[int, int], asyncio.Lock] = {}
         self.unmatched_acks = 0
+
+    def fail(self, sysid: int, reason: str) -> None:
+        """End every command waiting on ``sysid`` now (the vehicle was lost)."""
+        for (sid, _), fut in list(self._waiting.items()):
+            if sid == sysid and not fut.done():
+                fut.set_exception(_Lost(reason))
 
     def on_ack(self, sysid: int, command: int, result: int) -> None:
         fut = self._waiting.get((sysid, command))
@@ -96,6 +106,10 @@ class CommandTracker:
                         result = await asyncio.wait_for(asyncio.shield(fut), pol.timeout * 5)
                 except TimeoutError:
                     continue
+                except _Lost as lost:
+                    raise CommandError(
+                        f"{uav} (system {sysid}) was lost during {name}: {lost}", uav, command, None
+                    ) from None
                 finally:
                     self._waiting.pop(key, None)
                 last = result
