@@ -229,6 +229,35 @@ async def test_streamed_setpoints_move_the_vehicles(
         await link.close()
 
 
+async def test_hl_mode_turns_references_into_go_to_waypoints(
+    fast: CrazyflieSimServer, tmp_path: Path
+) -> None:
+    server = fast
+    link = make_link(server, tmp_path, "?mode=hl")
+    await link.connect(Sink())
+    ids = link.vehicles()
+    try:
+        await link.takeoff(ids, 1.0, 1.0)
+        await until(lambda: bool(np.all(server.positions()[:, 2] > 0.95)), "take-off")
+        hl0 = server.counters()["hl_commands"]
+        for step in range(40):  # 2 s of mission time at 20 Hz
+            dy = min(0.025 * step, 0.5)
+            vy = 0.5 if dy < 0.5 else 0.0
+            link.send_setpoints(
+                [Setpoint(u, (0.6 * k, dy, 1.0), (0.0, vy, 0.0)) for k, u in enumerate(ids)]
+            )
+            await sim_sleep(server, 0.05)
+        goal = np.array([[0.6 * k, 0.5, 1.0] for k in range(5)])
+        await until(lambda: bool(np.allclose(server.positions(), goal, atol=0.1)), "waypoints")
+        c = server.counters()
+        assert c["setpoints"] == 0  # nothing streamed
+        per_vehicle = (c["hl_commands"] - hl0) / 5
+        assert 3 <= per_vehicle <= 6  # one go_to per 0.5 s instead of 40 setpoints
+        assert link.coalesced_setpoints >= 150
+    finally:
+        await link.close()
+
+
 async def test_hold_and_emergency_stop(flying: tuple) -> None:
     server, link, sink, ids = flying
     await link.go_to({ids[0]: (0.0, 2.0, 1.0)}, 4.0)

@@ -47,6 +47,7 @@ log = logging.getLogger(__name__)
 
 NOTIFY_REMAIN_MS = 100  # how long the last streamed setpoint stays valid after a hand-over
 HOLD_DURATION = 1.0  # s of the relative go_to(0, 0, 0) that holds a vehicle where it is
+HL_HORIZON = 0.5  # s between high-level go_to waypoints in mode=hl
 BACKOFF = (0.5, 1.0, 2.0, 4.0, 8.0)  # s between reconnect attempts (then the last, repeated)
 
 
@@ -88,6 +89,7 @@ class CrazyflieLink(Link):
         self._watchdog: asyncio.Task[None] | None = None
         self._closing = False
         self.ignored_setpoints = 0
+        self.coalesced_setpoints = 0
 
     # ---------------------------------------------------------------- helpers
     @property
@@ -406,9 +408,6 @@ class CrazyflieLink(Link):
 
     # ------------------------------------------------------------ streaming
     def send_setpoints(self, setpoints: Sequence[Setpoint]) -> None:
-        if self.mode == "hl":
-            self.ignored_setpoints += len(setpoints)
-            return
         for sp in setpoints:
             self._stream(sp.uav, sp.pos, sp.vel, sp.yaw)
 
@@ -416,9 +415,6 @@ class CrazyflieLink(Link):
         self, ids: Sequence[str], pos: np.ndarray, vel: np.ndarray, yaw: np.ndarray
     ) -> None:
         """Array form used by the fleet (same behaviour as ``send_setpoints``)."""
-        if self.mode == "hl":
-            self.ignored_setpoints += len(ids)
-            return
         for uav, p, v, y in zip(ids, pos.tolist(), vel.tolist(), yaw.tolist(), strict=True):
             self._stream(uav, p, v, y)
 
@@ -432,9 +428,30 @@ class CrazyflieLink(Link):
             self.ignored_setpoints += 1  # on the ground, landing or stopped: not ours to lift
             return
         v.phase = "flying"
+        if self.mode == "hl":
+            self._waypoint(v, pos, vel, yaw)
+            return
         v.streaming = True
         packet = setpoint_packet(self.setpoint_kind, pos, vel, yaw)
         worker.stream(uav, lambda: session.send_setpoints([packet]))
+
+    def _waypoint(
+        self, v: VehicleState, pos: Sequence[float], vel: Sequence[float], yaw: float
+    ) -> None:
+        """HL mode: every HL_HORIZON s, a go_to to where the reference will be by then."""
+        now = self.clock.now()
+        if now - v.last_waypoint < HL_HORIZON:
+            self.coalesced_setpoints += 1
+            return
+        v.last_waypoint = now
+        x, y, z = (float(p) + float(d) * HL_HORIZON for p, d in zip(pos, vel, strict=True))
+        session, worker = v.session, self._worker
+        assert session is not None and worker is not None
+
+        def go(cf: Any) -> None:
+            cf.high_level_commander.go_to(x, y, z, float(yaw), HL_HORIZON)
+
+        worker.stream(v.id, lambda: session.send_setpoints([go]))
 
     def setpoints_sent(self) -> dict[str, int]:
         """Streamed setpoints handed to cflib, per vehicle (current sessions)."""

@@ -82,6 +82,7 @@ class VehicleState:
     phase_until: float = 0.0
     streaming: bool = False  # last flight command was a streamed setpoint
     samples: int = 0
+    last_waypoint: float = -math.inf  # mode=hl: time of the last go_to waypoint
     reconnect: asyncio.Task[None] | None = None
 
     @property

@@ -10,8 +10,9 @@
 Options go after ``?`` (e.g. ``udp://127.0.0.1:19850-19854?rate=50&mode=hl``):
 
 ``rate``       state log rate in Hz (default ``LinkOptions.telemetry_hz``)
-``mode``       ``stream`` (position setpoints from the control loop, default) or ``hl``
-               (``go_to`` per phase through the high-level commander; streamed setpoints ignored)
+``mode``       ``stream`` (setpoints from the control loop at its rate, default) or ``hl``
+               (the control loop's references become high-level ``go_to`` waypoints 0.5 s
+               apart: 2 packets/s per vehicle instead of the loop rate, coarser tracking)
 ``setpoint``   ``full`` (full-state: position + velocity feed-forward, default) or ``position``
 ``lost``       seconds without log data before a vehicle is reported lost (``lost_after``)
 ``timeout``    connect timeout per vehicle in seconds (``connect_timeout``)
