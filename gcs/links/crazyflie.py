@@ -72,6 +72,11 @@ class CrazyflieLink(Link):
         self.auto_reconnect: bool = settings.get("reconnect", True)
         self.partial: bool = settings.get("partial", False)
         self.cache_dir: str | None = settings["cache"] if "cache" in settings else _cache_dir()
+        if self.lost_after < 2.5 / self.rate:
+            log.warning(
+                "%s: lost after %.2f s is under 2.5 log periods at %.0f Hz: expect false losses",
+                uri, self.lost_after, self.rate,
+            )  # fmt: skip
         if opts.ids is not None:
             ids = list(opts.ids)
             if len(ids) != len(self.cf_uris):

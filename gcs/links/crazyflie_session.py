@@ -41,12 +41,24 @@ class SessionError(Exception):
     """A connect step failed or timed out; the message names the step."""
 
 
-def _cflib() -> Any:
+class _LinkErrorNoise(logging.Filter):
+    """cflib logs a traceback at WARNING for every lost or refused link; the link reports each
+    loss in one sentence itself, so those records show only when this module logs DEBUG."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if str(record.msg).startswith("Got link error callback"):
+            return log.isEnabledFor(logging.DEBUG)
+        return True
+
+
+def _init_cflib() -> None:
     import cflib.crtp
 
     if not cflib.crtp.CLASSES:
         cflib.crtp.init_drivers()
-    return cflib
+    noisy = logging.getLogger("cflib.crazyflie")
+    if not any(isinstance(f, _LinkErrorNoise) for f in noisy.filters):
+        noisy.addFilter(_LinkErrorNoise())
 
 
 def first_line(message: str) -> str:
@@ -110,7 +122,7 @@ class CrazyflieSession:
     # ------------------------------------------------------------------- open
     def open(self, timeout: float, period_ms: int) -> None:
         """Connect, read params, notify-setpoint-stop, enable HL, start logs; all by a deadline."""
-        cflib = _cflib()
+        _init_cflib()
         from cflib.crazyflie import Crazyflie
 
         deadline = time.monotonic() + timeout
@@ -120,7 +132,6 @@ class CrazyflieSession:
             if self._closing:
                 raise SessionError("closed before connecting")
             self.cf = cf = Crazyflie(rw_cache=self.cache_dir)
-            del cflib
             cf.connected.add_callback(lambda _uri: self._connected.set())
             cf.fully_connected.add_callback(lambda _uri: self._full.set())
             cf.connection_failed.add_callback(self._on_failed)
