@@ -135,8 +135,10 @@ def test_toc_crc_depends_on_contents_and_kind() -> None:
     assert Toc("log", [*entries[:1], TocEntry("g", "b", 2)], LOG_TYPES).crc != a.crc
     assert Toc("log", entries[::-1], LOG_TYPES).crc != a.crc
     p = [TocEntry("g", "a", PARAM_UINT8), TocEntry("g", "b", PARAM_UINT8)]
-    assert Toc("param", p, PARAM_TYPES).crc != Toc("log", [TocEntry("g", "a", 1),
-                                                          TocEntry("g", "b", 1)], LOG_TYPES).crc
+    assert (
+        Toc("param", p, PARAM_TYPES).crc
+        != Toc("log", [TocEntry("g", "a", 1), TocEntry("g", "b", 1)], LOG_TYPES).crc
+    )
     r = Rig()
     assert r.cf.log.toc.crc != r.cf.params.toc.crc
 
