@@ -20,12 +20,14 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import signal
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -420,6 +422,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"KIND in {', '.join(FAULT_KINDS)}",
     )  # fmt: skip
     parser.add_argument("--duration", type=float, default=None, help="stop after N wall seconds")
+    parser.add_argument("--stats-file", default=None, help="write traffic counters (JSON) at exit")
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -477,7 +480,23 @@ def mission_faults(spec: Any) -> list[Fault]:
     return out
 
 
-async def _serve(cfg: SimConfig, duration: float | None) -> None:
+def traffic_stats(sim: MavlinkSim) -> dict[str, Any]:
+    """Counters of a simulator run (for benchmarks and logs)."""
+    s = sim.stats
+    return {
+        "tx_datagrams": s.tx_datagrams,
+        "rx_datagrams": s.rx_datagrams,
+        "rx_frames": s.rx_frames,
+        "rx_rejected": s.rx_rejected,
+        "bad_datagrams": s.bad_datagrams,
+        "telemetry": sim.messages_sent(),
+        "setpoints": [ap.counts["setpoints"] for ap in sim.autopilots],
+        "commands": [ap.counts["commands"] for ap in sim.autopilots],
+        "sim_time": sim.world.t,
+    }
+
+
+async def _serve(cfg: SimConfig, duration: float | None, stats_file: str | None = None) -> None:
     sim = MavlinkSim(cfg)
     await sim.start()
     stop = asyncio.Event()
@@ -495,6 +514,8 @@ async def _serve(cfg: SimConfig, duration: float | None) -> None:
                 await asyncio.wait_for(stop.wait(), duration)
     finally:
         await sim.stop()
+        if stats_file:
+            Path(stats_file).write_text(json.dumps(traffic_stats(sim)))
         s = sim.stats
         print(
             f"sent {s.tx_datagrams} datagrams, received {s.rx_frames} frames "
@@ -510,7 +531,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"python -m sim mavlink: {exc}", flush=True)
         return 2
     try:
-        asyncio.run(_serve(cfg, args.duration))
+        asyncio.run(_serve(cfg, args.duration, args.stats_file))
     except OSError as exc:
         print(f"python -m sim mavlink: {exc}", flush=True)
         return 1

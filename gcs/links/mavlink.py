@@ -79,7 +79,7 @@ class LinkStats:
     setpoints_dropped: int = 0
     keepalives_sent: int = 0
     telemetry: int = 0
-    per_type: dict[str, int] = field(default_factory=dict)
+    rx_by_id: dict[int, int] = field(default_factory=dict)  # frames received per message id
 
 
 class _Peer:
@@ -253,9 +253,11 @@ class MavlinkLink(Link):
             stats.bad_bytes += bad
         tlog = self._tlog
         handlers = self._handlers
+        by_id = stats.rx_by_id
         now = time.time()
         for frame in frames:
             stats.rx_frames += 1
+            by_id[frame.msgid] = by_id.get(frame.msgid, 0) + 1
             if tlog is not None:
                 tlog.write(frame.raw, now)
             handler = handlers.get(frame.msgid)

@@ -1,0 +1,294 @@
+"""MAVLink benchmark: adapter decode throughput, and live fleets of simulated vehicles.
+
+Run: .venv/bin/python bench/mavlink.py [--quick] [--sizes 10 50 100] [--window 8]
+
+1. Decode and dispatch on one core, no sockets: datagrams of a realistic stream (the simulator's
+   default PX4 mix, ~62 msg/s per vehicle, one message per datagram) fed to the adapter's receive
+   path (framing, decode of used types, state update, Telemetry to a null sink), against the
+   obvious baseline measured in the same run: stock pymavlink ``parse_buffer`` per source plus a
+   dispatch by type name. Also the cost of encoding one setpoint (plain and signed).
+2. Live fleets: ``python -m sim mavlink --count N`` in its own process (one UDP socket per
+   vehicle, default stream rates) and the adapter in this process on ``udpin:``, setpoints for
+   every vehicle at the 50 Hz loop rate. Over a measurement window: the GCS process CPU share
+   (process time / wall; includes generating the setpoints), the simulator's share (from
+   /proc), frames received per second, setpoint delivery (received by the simulator / sent) and
+   telemetry delivery (LOCAL_POSITION_NED received / sent); then the arm round trip
+   (COMMAND_LONG to COMMAND_ACK) of every vehicle, all at once, under that load, p50 and p99.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from gcs.clock import RealClock
+from gcs.links.base import LinkOptions
+from gcs.links.mavlink import MavlinkLink
+from gcs.links.mavlink_codec import Encoder, SigningClock, mavlink
+from gcs.types import Setpoint, Telemetry
+from sim.mavlink import MavlinkSim, SimConfig
+from sim.mavlink_streams import BUILDERS
+
+ROOT = Path(__file__).resolve().parents[1]
+LPN = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+class NullSink:
+    def __init__(self) -> None:
+        self.samples = 0
+
+    def on_telemetry(self, sample: Telemetry) -> None:
+        self.samples += 1
+
+    def on_presence(self, uav: str, present: bool, reason: str = "") -> None:
+        pass
+
+
+def recorded_stream(n: int, seconds: float) -> list[tuple[bytes, tuple[str, int]]]:
+    """What n simulated vehicles send in ``seconds``: (datagram, source address) in order."""
+    sim = MavlinkSim(SimConfig(count=n, gcs_port=0, api_port_base=0))
+    for k in range(n):
+        sim.schedule.add_vehicle(k, 0.0)
+    out = []
+    t = 0.0
+    while t < seconds:
+        t += 0.02
+        sim.world.advance_to(t)
+        for k, msgid in sim.schedule.due(sim.world.t):
+            ap = sim.autopilots[k]
+            data = sim.encoders[k].encode(BUILDERS[msgid](ap, sim.snapshot()))
+            out.append((data, ("127.0.0.1", 20000 + k)))
+    return out
+
+
+async def decode_ours(stream: list[tuple[bytes, tuple[str, int]]]) -> tuple[float, int]:
+    link = MavlinkLink(
+        "udpin:127.0.0.1:0",
+        RealClock(),
+        LinkOptions(extra={"stream_rates": "none", "expect": 0}),
+    )
+    sink = NullSink()
+    link._sink = sink  # receive path only: no socket
+    for data, addr in stream[:2000]:  # warm up (discovery, first decoders)
+        link._on_data(data, addr)
+    t0 = time.process_time()
+    for data, addr in stream:
+        link._on_data(data, addr)
+    dt = time.process_time() - t0
+    await asyncio.sleep(0)
+    return dt, sink.samples
+
+
+def decode_stock(stream: list[tuple[bytes, tuple[str, int]]]) -> float:
+    """Baseline: stock pymavlink parser per source, dispatch on the type name."""
+    parsers: dict[tuple[str, int], Any] = {}
+    state: dict[tuple[int, str], Any] = {}
+    wanted = {
+        "HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "SYS_STATUS",
+        "BATTERY_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION", "COMMAND_ACK",
+    }  # fmt: skip
+
+    def run(items: list[tuple[bytes, tuple[str, int]]]) -> None:
+        for data, addr in items:
+            p = parsers.get(addr)
+            if p is None:
+                p = parsers[addr] = mavlink.MAVLink(None)
+                p.robust_parsing = True
+            for m in p.parse_buffer(data) or ():
+                kind = m.get_type()
+                if kind in wanted:
+                    state[(m.get_srcSystem(), kind)] = m
+
+    run(stream[:2000])
+    t0 = time.process_time()
+    run(stream)
+    return time.process_time() - t0
+
+
+def encode_cost(signed: bool, count: int = 20000) -> float:
+    enc = Encoder(255, 190, bytes(32) if signed else None, SigningClock() if signed else None)
+    t0 = time.process_time()
+    for k in range(count):
+        enc.encode(
+            mavlink.MAVLink_set_position_target_local_ned_message(
+                k, 1, 1, 1, 2496, 1.0, 2.0, -1.0, 0.1, 0.2, 0.0, 0, 0, 0, 0.5, 0
+            )
+        )
+    return (time.process_time() - t0) / count
+
+
+# ------------------------------------------------------------------------------ live fleets
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+def proc_cpu(pid: int) -> float:
+    """User + system CPU seconds of a process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS
+
+
+def pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, round(q / 100 * (len(s) - 1)))]
+
+
+async def live(n: int, window: float, warmup: float, rate: float) -> dict[str, float]:
+    port = free_udp_port()
+    stats_file = Path(tempfile.mkstemp(suffix=".json")[1])
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "sim", "mavlink", "--count", str(n), "--gcs-port", str(port),
+         "--api-port-base", "0", "--duration", "600", "--stats-file", str(stats_file)],
+        cwd=str(ROOT), env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    link = MavlinkLink(
+        f"udpin:127.0.0.1:{port}",
+        RealClock(),
+        LinkOptions(connect_timeout=30.0, extra={"stream_rates": "none", "expect": n}),
+    )
+    sink = NullSink()
+    try:
+        await link.connect(sink)
+        ids = sorted(link.vehicles(), key=lambda u: link.vehicle(u).sysid)
+        stop = asyncio.Event()
+
+        async def setpoints() -> None:
+            loop = asyncio.get_running_loop()
+            nxt = loop.time()
+            while not stop.is_set():
+                link.send_setpoints([Setpoint(u, (0.0, 0.0, 0.0)) for u in ids])
+                nxt += 1.0 / rate
+                await asyncio.sleep(max(0.0, nxt - loop.time()))
+
+        task = asyncio.create_task(setpoints())
+        await asyncio.sleep(warmup)
+        st = link.stats
+        c0, s0, w0 = time.process_time(), proc_cpu(sim.pid), time.monotonic()
+        rx0, sp0 = st.rx_frames, st.setpoints_sent
+        await asyncio.sleep(window)
+        wall = time.monotonic() - w0
+        gcs_cpu = (time.process_time() - c0) / wall
+        sim_cpu = (proc_cpu(sim.pid) - s0) / wall
+        rx_rate = (st.rx_frames - rx0) / wall
+        sp_rate = (st.setpoints_sent - sp0) / wall
+        rtts: list[float] = []
+        for _ in range(3):
+            for value in (1.0, 0.0):  # arm, then disarm on the ground
+
+                async def one(u: str, value: float = value) -> None:
+                    t0 = time.perf_counter()
+                    await link.command(u, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, value)
+                    rtts.append(time.perf_counter() - t0)
+
+                async with asyncio.TaskGroup() as tg:
+                    for u in ids:
+                        tg.create_task(one(u))
+        stop.set()
+        await task
+        await asyncio.sleep(0.3)  # let the last setpoints arrive
+        sent_sp = st.setpoints_sent + st.keepalives_sent
+        got_lpn = st.rx_by_id.get(LPN, 0)
+    finally:
+        await link.close()
+        sim.terminate()
+        sim.wait(timeout=30)
+    counts = json.loads(stats_file.read_text())
+    stats_file.unlink()
+    recv_sp = sum(counts["setpoints"])
+    sent_lpn = counts["telemetry"].get("LOCAL_POSITION_NED", 0)
+    return {
+        "n": n,
+        "gcs_cpu": gcs_cpu,
+        "sim_cpu": sim_cpu,
+        "rx_rate": rx_rate,
+        "sp_rate": sp_rate,
+        "sp_delivery": recv_sp / max(sent_sp, 1),
+        "telemetry_delivery": got_lpn / max(sent_lpn, 1),
+        "rtt_p50": pct(rtts, 50),
+        "rtt_p99": pct(rtts, 99),
+        "bad": float(st.rx_bad_frames + st.bad_datagrams),
+    }
+
+
+async def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 100])
+    ap.add_argument("--window", type=float, default=8.0, help="measurement window, s")
+    ap.add_argument("--rate", type=float, default=50.0, help="setpoint rate per vehicle, Hz")
+    ap.add_argument("--quick", action="store_true", help="sizes 10 50, 4 s window")
+    args = ap.parse_args()
+    if args.quick:
+        args.sizes, args.window = [10, 50], 4.0
+    print(f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cpus")
+
+    stream = recorded_stream(20, 30.0)
+    ours, telemetry = await decode_ours(stream)
+    stock = decode_stock(stream)
+    n_msgs = len(stream)
+    print(f"\n1. receive path on one core: {n_msgs} datagrams of 20 vehicles (30 s of traffic)")
+    print(f"{'path':<44}{'us/msg':>8}{'msg/s':>10}{'ratio':>8}")
+    print(f"{'stock pymavlink parse_buffer + dispatch':<44}{stock / n_msgs * 1e6:>8.1f}"
+          f"{n_msgs / stock:>10.0f}{1.0:>8.2f}")  # fmt: skip
+    print(f"{'adapter (frame, decode used types, state)':<44}{ours / n_msgs * 1e6:>8.1f}"
+          f"{n_msgs / ours:>10.0f}{stock / ours:>8.2f}")  # fmt: skip
+    print(f"  ({telemetry} Telemetry samples emitted)")
+    plain, signed = encode_cost(False), encode_cost(True)
+    print(f"encode one setpoint: {plain * 1e6:.1f} us, signed {signed * 1e6:.1f} us")
+
+    print(f"\n2. live fleets: simulator process + adapter, setpoints at {args.rate:g} Hz each")
+    head = (f"{'N':>4}{'GCS cpu':>9}{'sim cpu':>9}{'rx msg/s':>10}{'sp/s':>8}{'sp deliv':>10}"
+            f"{'tlm deliv':>10}{'arm p50':>9}{'arm p99':>9}")  # fmt: skip
+    print(head)
+    rows = []
+    for n in args.sizes:
+        r = await live(n, args.window, warmup=3.0, rate=args.rate)
+        rows.append(r)
+        print(
+            f"{n:>4}{r['gcs_cpu']:>9.0%}{r['sim_cpu']:>9.0%}{r['rx_rate']:>10.0f}"
+            f"{r['sp_rate']:>8.0f}{r['sp_delivery']:>10.2%}{r['telemetry_delivery']:>10.2%}"
+            f"{r['rtt_p50'] * 1e3:>7.1f}ms{r['rtt_p99'] * 1e3:>7.1f}ms",
+            flush=True,
+        )
+    big = rows[-1]
+    per_vehicle = big["gcs_cpu"] / big["n"]
+    per_msg = big["gcs_cpu"] / (big["rx_rate"] + big["sp_rate"])
+    print(f"\nGCS cost at N={big['n']:.0f}: {per_vehicle * 100:.2f}% of a core per vehicle, "
+          f"{per_msg * 1e6:.1f} us per message in or out")  # fmt: skip
+    lean_in = 20 + 1 + 1 + 2  # LOCAL_POSITION_NED 20, HEARTBEAT, battery/status, attitude
+    for label, msgs_in, sp_hz in (
+        ("default streams, 50 Hz setpoints", big["rx_rate"] / big["n"], args.rate),
+        (f"lean streams ({lean_in} msg/s), 20 Hz setpoints", lean_in, 20.0),
+    ):
+        cores = 1000 * (msgs_in + sp_hz) * per_msg
+        print(f"1000 vehicles, {label}: {1000 * msgs_in:,.0f} msg/s in + {1000 * sp_hz:,.0f} out"
+              f" ~ {cores:.1f} cores -> {max(1, int(cores / 0.5 + 0.999))} processes at half a"
+              " core each")  # fmt: skip
+    print(
+        "  and: MAVLink system ids are 8 bit (1..255 per network), so 1000 vehicles need at least"
+        " 4 links (ports) anyway;\n  one-message datagrams cost a syscall each: past ~25k/s per"
+        " socket batch several messages per datagram\n  (a router/radio does) or spread the fleet"
+        " over ports, one adapter per port, in several processes."
+    )
+    med = statistics.median(r["rtt_p50"] for r in rows)
+    print(f"median arm round trip over sizes: {med * 1e3:.1f} ms")
+
+
+if __name__ == "__main__":
+    asyncio.run(main())
