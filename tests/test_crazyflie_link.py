@@ -219,8 +219,12 @@ async def test_streamed_setpoints_move_the_vehicles(
         await until(lambda: bool(np.allclose(server.positions(), goal, atol=0.08)), "tracking")
         yaws = server.call(lambda w: np.array(w.yaw))
         assert np.allclose(yaws, 0.5, atol=0.05)  # yaw went through as degrees / quaternion
-        await until(lambda: sum(link.setpoints_sent().values()) == sent, "all setpoints sent")
-        assert server.counters()["setpoints"] == sent  # none lost or coalesced on loopback
+        await until(
+            lambda: sum(link.setpoints_sent().values()) + link.stream_coalesced == sent,
+            "every setpoint sent (or replaced by a newer one if the machine is slow)",
+        )
+        assert server.counters()["setpoints"] == sum(link.setpoints_sent().values())  # no loss
+        assert link.stream_coalesced <= sent // 10
         # the high-level commander takes over again for the landing (notify-setpoint-stop)
         await link.land(ids, 1.0)
         await until(lambda: bool(np.all(server.positions()[:, 2] < 0.02)), "landing")

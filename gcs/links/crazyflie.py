@@ -464,6 +464,11 @@ class CrazyflieLink(Link):
             u: (v.session.setpoints_sent if v.session else 0) for u, v in self._vehicles.items()
         }
 
+    @property
+    def stream_coalesced(self) -> int:
+        """Streamed setpoints replaced by a newer one before the command thread sent them."""
+        return 0 if self._worker is None else self._worker.coalesced
+
     def log_packets(self) -> dict[str, int]:
         return {u: (v.session.log_packets if v.session else 0) for u, v in self._vehicles.items()}
 
