@@ -1,9 +1,10 @@
 """Simulated PX4 / ArduPilot multicopters speaking MAVLink 2 over UDP, like multi-vehicle SITL.
 
 ``python -m sim mavlink --count 3`` starts system ids 1..3, each on its own UDP socket, sending to
-the GCS port (14550) and to its API port (14540 + id), as PX4's multi-vehicle SITL does, so
-QGroundControl, MAVSDK (``udpin://0.0.0.0:14541``), pymavlink tools and ``gcs fly --link
-udpin:0.0.0.0:14550`` all find them. ``--group K`` puts K vehicles behind each socket.
+the GCS port (14550) and to its API port (14540 + id - 1), as PX4's multi-vehicle SITL does
+(instance i = system id i + 1 sends to 14540 + i), so QGroundControl, MAVSDK (``udpin://
+0.0.0.0:14540`` for system 1), pymavlink tools and ``gcs fly --link udpin:0.0.0.0:14550`` all
+find them. ``--group K`` puts K vehicles behind each socket.
 
 In process (tests, benchmarks)::
 
@@ -98,7 +99,7 @@ class SimConfig:
     host: str = "127.0.0.1"  # bind address of the vehicle sockets
     gcs_host: str | None = None  # where the GCS listens (default: host)
     gcs_port: int = 14550  # 0: no fixed GCS destination
-    api_port_base: int = 14540  # vehicle i also sends to this + i; 0: none
+    api_port_base: int = 14540  # system id s also sends to this + s - 1 (PX4); 0: none
     bind_port_base: int = 0  # socket k binds this + k (0: ephemeral ports)
     group: int = 1  # vehicles per socket (0: all behind one)
     speed: float = 1.0  # simulated seconds per wall second
@@ -183,7 +184,7 @@ class MavlinkSim:
                 if cfg.gcs_port:
                     d.append((gcs_host, cfg.gcs_port))
                 if cfg.api_port_base:
-                    d.append((gcs_host, cfg.api_port_base + k + 1))
+                    d.append((gcs_host, cfg.api_port_base + k))  # PX4 instance k
                 dests[k] = d
             port = cfg.bind_port_base + g if cfg.bind_port_base else 0
             sock = await VehicleSocket.bind(
@@ -391,7 +392,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Simulated PX4 / ArduPilot multicopters speaking MAVLink 2 over UDP, addressed like "
         "PX4 multi-vehicle SITL: vehicle i (system id i) sends to --gcs-port and to "
-        "--api-port-base + i."
+        "--api-port-base + i - 1."
     )
     parser.add_argument("--count", type=int, default=1, help="number of vehicles (ids 1..N)")
     parser.add_argument("--flavour", choices=[f.value for f in Flavour], default="px4")
@@ -400,7 +401,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gcs-port", type=int, default=14550, help="GCS UDP port (0: none)")
     parser.add_argument(
         "--api-port-base", type=int, default=14540,
-        help="vehicle i also sends to this port + i, for MAVSDK/MAVROS (0: none)",
+        help="system id s also sends to this port + s - 1 (PX4 instance s - 1), for "
+        "MAVSDK/MAVROS (0: none)",
     )  # fmt: skip
     parser.add_argument(
         "--bind-port-base", type=int, default=0,

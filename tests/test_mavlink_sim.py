@@ -18,7 +18,13 @@ from pymavlink import mavutil
 from gcs.links.mavlink_codec import mavlink
 from gcs.links.mavlink_frames import DEFAULT_HOME, GeoOrigin
 from sim.mavlink import Fault, add_arguments, config_from_args
-from tests.test_mavlink_support import RawGcs, eventually, free_udp_port, raw_gcs_with_sim
+from tests.test_mavlink_support import (
+    RawGcs,
+    eventually,
+    free_udp_port,
+    raw_gcs_with_sim,
+    running_sim,
+)
 
 M = mavlink
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -407,3 +413,30 @@ async def test_command_line_simulator_serves_vehicles() -> None:
 
 def test_free_port_helper_is_not_a_fixed_port() -> None:
     assert free_udp_port() != 14550
+
+
+async def test_api_ports_follow_px4_multi_vehicle_sitl() -> None:
+    """System id s also talks to api_port_base + s - 1 (PX4 instance s - 1), e.g. MAVSDK."""
+    for _ in range(20):  # two consecutive free ports
+        base = free_udp_port()
+        try:
+            first = await RawGcs.open(port=base)
+        except OSError:
+            continue
+        try:
+            second = await RawGcs.open(port=base + 1)
+        except OSError:
+            first.close()
+            continue
+        break
+    else:
+        pytest.skip("no two consecutive free UDP ports")
+    try:
+        async with running_sim(count=2, gcs_port=0, api_port_base=base, speed=4.0):
+            await first.wait(1, "HEARTBEAT")
+            await second.wait(2, "HEARTBEAT")
+            assert await second.command(2, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+            assert not first.of(2, "HEARTBEAT") and not second.of(1, "HEARTBEAT")
+    finally:
+        first.close()
+        second.close()
