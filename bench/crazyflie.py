@@ -94,8 +94,9 @@ async def log_rate(
 
 async def setpoint_rate(
     srv: CrazyflieSimServer, loop_hz: float, seconds: float, cache: Path
-) -> tuple[float, int, int, float]:
-    """(setpoints/s received by the simulator, sent by the link, lost, worst tick lateness ms)."""
+) -> tuple[float, int, int, int, int, float]:
+    """(setpoints/s received by the simulator, given to the link, sent, lost, coalesced,
+    worst tick lateness in ms)."""
     link = link_for(srv.uri_range, cache)
     await link.connect(CountingSink())
     ids = link.vehicles()
@@ -104,6 +105,7 @@ async def setpoint_rate(
     starts = default_starts(len(ids))
     base_sim = srv.counters()["setpoints"]
     base_sent = sum(link.setpoints_sent().values())
+    given = 0
     period = 1.0 / loop_hz
     ticks = int(seconds * loop_hz)
     worst = 0.0
@@ -121,17 +123,19 @@ async def setpoint_rate(
                 for u, p in zip(ids, starts, strict=True)
             ]
         )
+        given += len(ids)
         worst_call = time.perf_counter() - tick0
         worst = max(worst, worst_call)
-    elapsed = time.perf_counter() - t0
+    elapsed = ticks * period  # the loop's span: ticks at 0, period, ..., (ticks - 1) period
     await asyncio.sleep(0.5)  # let the command thread and the simulator drain
     sent = sum(link.setpoints_sent().values()) - base_sent
     received = srv.counters()["setpoints"] - base_sim
     await link.land(ids, 1.0)
     while srv.call(lambda w: bool(np.any(w.pos[:, 2] > 0.02))):  # landed before the next run
         await asyncio.sleep(0.05)
+    coalesced = link.stream_coalesced
     await link.close()
-    return received / elapsed, sent, sent - received, worst * 1000.0
+    return received / elapsed, given, sent, sent - received, coalesced, worst * 1000.0
 
 
 async def main(quick: bool) -> None:
@@ -164,10 +168,12 @@ async def main(quick: bool) -> None:
                 f"{np.mean(rates):.1f}, min {np.min(rates):.1f}, max {np.max(rates):.1f} |"
             )
         for hz in (50.0, 100.0):
-            got, sent, lost, worst = await setpoint_rate(ten, hz, seconds, cache / "ten")
+            got, given, sent, lost, merged, worst = await setpoint_rate(
+                ten, hz, seconds, cache / "ten"
+            )
             print(f"| setpoints/s received, 10 vehicles, {hz:.0f} Hz loop | {got:.0f} "
-                  f"({got / 10:.1f} per vehicle; sent {sent}, lost {lost}; "
-                  f"worst tick lateness {worst:.1f} ms) |")  # fmt: skip
+                  f"({got / 10:.1f} per vehicle; {given} given, {sent} sent, {lost} lost, "
+                  f"{merged} coalesced; worst tick lateness {worst:.1f} ms) |")  # fmt: skip
         print(f"| simulator ticks late (overruns) | {ten.overruns} of {ten.ticks} |")
     finally:
         one.stop()
