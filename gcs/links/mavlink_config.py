@@ -31,6 +31,7 @@ OPTIONS: dict[str, str] = {
     "sysid": "the station's system id (default 255)",
     "compid": "the station's component id (default 190, MAV_COMP_ID_MISSIONPLANNER)",
     "expect": "vehicles to wait for in connect() when no ids are given (default 1)",
+    "n": "how many vehicles this link carries (same as expect; for multi-link flights)",
     "sysids": "system ids of options.ids, in order (default: ascending discovery order)",
     "takeoff_timeout": "extra s allowed for a take-off to reach its altitude (default 15)",
 }
@@ -114,6 +115,8 @@ class MavlinkConfig:
     ) -> MavlinkConfig:
         raw: dict[str, Any] = dict(query)
         raw.update(extra)
+        if "n" in raw:
+            raw.setdefault("expect", raw.pop("n"))
         unknown = sorted(set(raw) - set(OPTIONS))
         if unknown:
             raise ValueError(
