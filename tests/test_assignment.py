@@ -10,7 +10,7 @@ from gcs.planner.assignment import SOLVERS, assign
 from gcs.planner.bottleneck import bottleneck_assignment, max_matching
 from gcs.planner.collision import count_transition_conflicts
 from gcs.planner.kinematics import Kinematics
-from gcs.planner.sa import SAParams
+from gcs.planner.sa import SAParams, anneal
 
 
 def _instance(n: int, seed: int, grid: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -267,3 +267,58 @@ GOOD = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
 def test_bad_input(starts: object, slots: object, kwargs: dict[str, object], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         assign(starts, slots, **kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fca_sa_incremental_bookkeeping_matches_a_full_evaluation(seed: int) -> None:
+    # the annealer updates times, makespan and conflicts per move; its reported fitness must be
+    # the fitness of the returned permutation computed from scratch
+    n = 14
+    rng = np.random.default_rng(seed)
+    starts = np.c_[rng.uniform(0, 1.5, (n, 2)), np.zeros(n)]
+    slots = np.c_[rng.uniform(0, 1.5, (n, 2)), np.ones(n)]
+    kin = Kinematics()
+    cost = kin.duration(np.linalg.norm(slots[None] - starts[:, None], axis=2))
+    out = anneal(
+        cost,
+        starts,
+        slots,
+        safety=0.6,
+        limits=(),
+        fixed_violations=0,
+        init=rng.permutation(n),
+        rng=rng,
+        reference=1.0,
+        params=SAParams(iters=10, stall=50),
+    )
+    expected = float(kin.duration(_dist(starts, slots, out.perm)).max())
+    expected += 1000 * count_transition_conflicts(starts, slots[out.perm], 0.6)
+    assert out.fitness == pytest.approx(expected, rel=1e-12)
+    assert out.perturbations > 0
+
+
+def test_sa_state_updates_match_recomputation() -> None:
+    from gcs.planner.sa import _State
+
+    n = 12
+    rng = np.random.default_rng(21)
+    starts = np.c_[rng.uniform(0, 1.5, (n, 2)), np.zeros(n)]
+    slots = np.c_[rng.uniform(0, 1.5, (n, 2)), np.ones(n)]
+    cost = np.linalg.norm(slots[None] - starts[:, None], axis=2)
+    state = _State(cost, starts, slots, 0.5)
+    state.set(rng.permutation(n))
+    for _ in range(300):
+        k = int(rng.integers(2, 5))
+        rows = rng.choice(n, k, replace=False)
+        cols = state.perm[np.roll(rows, 1)]  # a k-cycle of slots
+        makespan, sumsq, new = state.cheap(rows, cols)
+        conflicts, hit = state.conflict_rows(rows, cols, state.involved(rows))
+        state.apply(rows, cols, new, makespan, sumsq, conflicts, hit)
+        fresh = _State(cost, starts, slots, 0.5)
+        fresh.set(state.perm)
+        assert state.conflicts == fresh.conflicts
+        assert np.array_equal(state.hit, fresh.hit)
+        assert np.array_equal(state.degree, fresh.degree)
+        assert state.makespan == fresh.makespan
+        assert state.sumsq == pytest.approx(fresh.sumsq, rel=1e-9)
+    assert fresh.conflicts > 0  # the case exercises the conflict bookkeeping

@@ -22,7 +22,9 @@ Solvers:
 - ``fca-sa``: the paper's simulated annealing (``gcs.planner.sa``), from ``init`` or a random
   permutation, minimising the fitness above. Options: those of ``SAParams``.
 - ``auto`` (default): ``lexicographic``, checked for conflicts; if it has any, FCA-SA started
-  from it searches with the collision penalty, and the better of the two by fitness is returned.
+  from it searches with the collision penalty (at most 200 proposals per temperature unless
+  ``iters`` is given, and stopping as soon as it holds a conflict-free plan at the bottleneck
+  makespan, which nothing beats), and the better of the two by fitness is returned.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +50,7 @@ IntArray = NDArray[np.intp]
 
 SOLVERS: tuple[str, ...] = ("auto", "fca-sa", "bottleneck", "hungarian", "lexicographic")
 SA_OPTIONS: tuple[str, ...] = tuple(f.name for f in fields(SAParams))
+AUTO_MAX_ITERS = 200  # proposals per temperature of auto's repair search (unless given)
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,7 @@ class _Problem:
     safety: float
     limits: tuple[float, ...]  # caps on the makespan (time limit, endurance)
     fixed_violations: int  # 1 if a point lies outside the arena
+    _seen: dict[bytes, tuple[float, float, FloatArray, int]] = field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -85,7 +89,13 @@ class _Problem:
         return count_transition_conflicts(self.starts, self.slots[perm], self.safety)
 
     def evaluate(self, perm: IntArray) -> tuple[float, float, FloatArray, int]:
-        """(fitness, makespan, times, conflicts) of a permutation."""
+        """(fitness, makespan, times, conflicts) of a permutation (memoised)."""
+        key = np.asarray(perm, dtype=np.intp).tobytes()
+        if key not in self._seen:
+            self._seen[key] = self._evaluate(perm)
+        return self._seen[key]
+
+    def _evaluate(self, perm: IntArray) -> tuple[float, float, FloatArray, int]:
         times = self.times(perm)
         makespan = float(times.max())
         conflicts = self.conflicts(perm)
@@ -155,9 +165,14 @@ def assign(
     candidates = [(lex_fit, lex, "auto/lexicographic")]
     if start_perm is not None:
         candidates.append((problem.evaluate(start_perm)[0], start_perm, "auto/init"))
-    if problem.conflicts(lex) > 0:
+    lex_eval = problem.evaluate(lex)
+    if lex_eval[3] > 0:
         seed_perm = min(candidates, key=lambda c: c[0])[1]
-        perm, evaluated = _anneal(problem, seed_perm, rng, params)
+        if "iters" not in options:  # a repair from the exact plan: bounded effort at large n
+            params = replace(params, iters=min(params.proposals(problem.n), AUTO_MAX_ITERS))
+        # nothing beats the bottleneck makespan without conflicts: stop there
+        target = lex_eval[0] - PENALTY * lex_eval[3]
+        perm, evaluated = _anneal(problem, seed_perm, rng, params, target)
         tests += evaluated
         candidates.append((problem.evaluate(perm)[0], perm, "auto/fca-sa"))
     best = min(candidates, key=lambda c: c[0])  # stable: ties keep the exact solution
@@ -165,7 +180,11 @@ def assign(
 
 
 def _anneal(
-    problem: _Problem, init: IntArray, rng: np.random.Generator, params: SAParams
+    problem: _Problem,
+    init: IntArray,
+    rng: np.random.Generator,
+    params: SAParams,
+    target: float | None = None,
 ) -> tuple[IntArray, int]:
     cost = np.asarray(problem.kinematics.duration(problem.dist))
     reference = float(problem.kinematics.duration(lower_bound(problem.dist)))
@@ -182,6 +201,7 @@ def _anneal(
         rng=rng,
         reference=reference,
         params=params,
+        target=target,
     )
     # the annealer keeps its global best from init on; guard against any drift anyway
     if problem.evaluate(out.perm)[0] > problem.evaluate(init)[0]:

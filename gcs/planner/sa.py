@@ -34,7 +34,7 @@ taken literally is optimal on 1 of 30 instances at n = 10):
 - Tie-break. ``tie_weight`` x the RMS leg time is added to the energy, so that moves shortening
   non-critical legs are rewarded instead of a random walk on the plateau; among equal fitness
   the global best keeps the lower sum of squares.
-- Proposals per temperature default to ``max(60, 8 n)``, ``stall`` to 20 levels' worth.
+- Proposals per temperature default to ``max(30, 8 n)``, ``stall`` to 20 levels' worth.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class SAParams:
         return k
 
     def proposals(self, n: int) -> int:
-        return int(self.iters) if self.iters is not None else max(60, 8 * n)
+        return int(self.iters) if self.iters is not None else max(30, 8 * n)
 
     def stall_limit(self, n: int) -> int:
         return int(self.stall) if self.stall is not None else 20 * self.proposals(n)
@@ -146,7 +146,23 @@ class _State:
             _, d = closest_approach(self.w0, self.delta[:, None, :] - self.delta[None, :, :])
             self.hit = d < self.safety
             np.fill_diagonal(self.hit, False)
-            self.conflicts = int(np.count_nonzero(self.hit)) // 2
+            self.degree = self.hit.sum(axis=1)  # conflicts of each UAV
+            self.conflicts = int(self.degree.sum()) // 2
+
+    def move_to(self, perm: IntArray) -> None:
+        """Become ``perm``, updating only the UAVs whose slot changes when they are few."""
+        rows = np.flatnonzero(perm != self.perm)
+        if rows.size * 4 > self.n:
+            self.set(perm)
+            return
+        if rows.size == 0:
+            return
+        cols = perm[rows]
+        makespan, sumsq, new_times = self.cheap(rows, cols)
+        conflicts, hit = self.conflicts, None
+        if self.w0 is not None:
+            conflicts, hit = self.conflict_rows(rows, cols, self.involved(rows))
+        self.apply(rows, cols, new_times, makespan, sumsq, conflicts, hit)
 
     def cheap(self, rows: IntArray, cols: IntArray) -> tuple[float, float, FloatArray]:
         """Makespan and sum of squares if UAVs ``rows`` took slots ``cols`` (not applied)."""
@@ -194,8 +210,10 @@ class _State:
         self.makespan = makespan
         self.sumsq = sumsq
         if hit is not None:
+            self.degree += hit.sum(axis=0) - self.hit[rows].sum(axis=0)
             self.hit[rows, :] = hit
             self.hit[:, rows] = hit.T
+            self.degree[rows] = hit.sum(axis=1)
             self.conflicts = conflicts
 
 
@@ -211,8 +229,13 @@ def anneal(
     rng: np.random.Generator,
     reference: float,
     params: SAParams,
+    target: float | None = None,
 ) -> SAOutcome:
-    """Minimise the fitness over permutations; ``cost[i, j]`` = leg time of UAV i to slot j."""
+    """Minimise the fitness over permutations; ``cost[i, j]`` = leg time of UAV i to slot j.
+
+    ``target``: a lower bound of the fitness (e.g. the bottleneck optimum); the search stops as
+    soon as the global best reaches it.
+    """
     n = cost.shape[0]
     state = _State(cost, starts, slots, safety)
     state.set(init)
@@ -236,7 +259,8 @@ def anneal(
     energy = energy_now()
     temperature = params.t0
     evaluated = perturbations = stall = 0
-    while temperature > params.tf:
+    done = target is not None and best_key[0] <= target
+    while temperature > params.tf and not done:
         level_perm, level_energy = state.perm.copy(), energy
         for _ in range(iters):
             evaluated += 1
@@ -268,6 +292,9 @@ def anneal(
                     if key < best_key:
                         best_key, best_perm = key, state.perm.copy()
                         stall = 0
+                        if target is not None and key[0] <= target:
+                            done = True
+                            break
                     if energy < level_energy:
                         level_perm, level_energy = state.perm.copy(), energy
             if stall >= stall_limit:
@@ -278,7 +305,7 @@ def anneal(
                 perturbations += 1
                 stall = 0
         if level_energy < energy:
-            state.set(level_perm)
+            state.move_to(level_perm)
             energy = energy_now()
         temperature *= params.cooling
     return SAOutcome(best_perm, best_key[0], evaluated, perturbations)
@@ -289,7 +316,7 @@ def _swap(state: _State, rng: np.random.Generator, focus: float) -> tuple[IntArr
     if focus > 0 and rng.random() < focus:
         if state.conflicts > 0 and rng.random() < 0.5:
             # uncross: the two UAVs of a conflicting pair exchange their slots
-            rows = np.flatnonzero(state.hit.any(axis=1))
+            rows = np.flatnonzero(state.degree)
             i = int(rows[rng.integers(rows.size)])
             partners = np.flatnonzero(state.hit[i])
             j = int(partners[rng.integers(partners.size)])
