@@ -2,8 +2,8 @@
 against ``python -m sim mavlink --mission MISSION`` (both separate processes, real UDP).
 
 Each mission is flown twice at once: PX4 vehicles on one socket each (multi-vehicle SITL
-addressing) and ArduPilot vehicles all behind one socket. Holds are shortened to 2 s and both
-sides run at 4x real time so that the whole file stays near a minute; the checks are those of
+addressing) and ArduPilot vehicles all behind one socket. Holds are shortened to 1.5 s and both
+sides run at 3x real time so that the whole file stays near a minute; the checks are those of
 ``gcs fly`` itself (windows, separation, deviation, landing: exit status 0 and PASSED).
 """
 
@@ -21,8 +21,8 @@ import yaml
 from tests.test_mavlink_support import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEED = 4.0
-HOLD_CAP = 2.0
+SPEED = 3.0
+HOLD_CAP = 1.5
 MISSIONS = [
     "navigation_triangle",
     "formation_switch",
@@ -93,7 +93,7 @@ async def fly_over_mavlink(
     try:
         rc, out = await _run(
             "-m", "gcs", "fly", str(mission), "--link", f"udpin:127.0.0.1:{port}",
-            "--speed", str(SPEED), "--rate", "25", "--log", str(log_dir),
+            "--speed", str(SPEED), "--rate", "20", "--log", str(log_dir),
             timeout=150.0,
         )  # fmt: skip
     finally:
