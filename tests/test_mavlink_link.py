@@ -402,3 +402,16 @@ class _UdpIn(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: Any) -> None:
         if self.relay.out is not None:
             self.relay.out(data)
+
+
+async def test_a_lost_vehicle_does_not_keep_the_others_from_landing() -> None:
+    async with flight(ids=["a", "b"]) as (link, _sink, sim):
+        await link.arm(["a", "b"])
+        await link.takeoff(["a", "b"], 1.0, 1.0)
+        sim.silence(1)
+        await eventually(lambda: link.vehicles() == ["b"], 10.0, "a reported lost")
+        with pytest.raises(LinkError, match=r"a \(system 1\) is not connected"):
+            await link.land(["a", "b"], 1.0)
+        assert sim.autopilots[1].mode_text == "LAND"  # b got the command all the same
+        # a never heard it: its link is down both ways, it fell back to Hold on offboard loss
+        assert sim.autopilots[0].mode_text == "LOITER"

@@ -521,9 +521,18 @@ class MavlinkLink(Link):
     async def _each(
         self, ids: Sequence[str], fn: Callable[[RemoteVehicle], Awaitable[None]]
     ) -> None:
-        """Run fn for every vehicle concurrently; one LinkError listing every failure."""
-        vehicles = self._resolve(ids)
+        """Run fn for every vehicle concurrently; one LinkError listing every failure.
+
+        A vehicle that is unknown or not connected is a failure too, but does not keep the
+        command from the others (landing the rest of a fleet matters more).
+        """
         errors: list[LinkError] = []
+        vehicles: list[RemoteVehicle] = []
+        for uav in ids:
+            try:
+                vehicles.extend(self._resolve([uav]))
+            except LinkError as exc:
+                errors.append(exc)
 
         async def one(v: RemoteVehicle) -> None:
             try:
