@@ -139,7 +139,7 @@ async def test_every_command_gets_an_ack_addressed_to_its_sender() -> None:
 
 
 async def test_px4_arm_takeoff_disarm_rules_and_auto_disarm_after_landing() -> None:
-    async with raw_gcs_with_sim(count=1, speed=4.0) as (gcs, sim):
+    async with raw_gcs_with_sim(count=1, speed=8.0) as (gcs, sim):
         since = time.monotonic()
         gcs.send(1, M.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 1.5, 9))
         echo = await gcs.wait(1, "PARAM_VALUE", since=since)

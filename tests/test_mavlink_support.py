@@ -164,6 +164,7 @@ class RawGcs(asyncio.DatagramProtocol):
 @contextlib.asynccontextmanager
 async def raw_gcs_with_sim(**kw: Any) -> AsyncIterator[tuple[RawGcs, MavlinkSim]]:
     key = kw.pop("gcs_key", kw.get("signing_key"))
+    kw.setdefault("speed", 4.0)  # heartbeats (1 Hz simulated) come four times as fast
     gcs = await RawGcs.open(key=key)
     try:
         async with running_sim(gcs_port=gcs.port, **kw) as sim:
