@@ -415,3 +415,15 @@ async def test_a_lost_vehicle_does_not_keep_the_others_from_landing() -> None:
         assert sim.autopilots[1].mode_text == "LAND"  # b got the command all the same
         # a never heard it: its link is down both ways, it fell back to Hold on offboard loss
         assert sim.autopilots[0].mode_text == "LOITER"
+
+
+async def test_px4_takeoff_that_ends_in_hold_short_of_the_altitude_is_complete() -> None:
+    """Real PX4 switches to Hold when its take-off is done, possibly a few cm short."""
+    async with flight(ids=["a"]) as (link, sink, sim):
+        ap = sim.autopilots[0]
+        await link.arm(["a"])
+        original = ap.takeoff_to
+        ap.takeoff_to = lambda z: original(z - 0.25)  # type: ignore[method-assign]
+        await link.takeoff(["a"], 2.0, 1.0)
+        assert sink.last["a"].pos[2] == pytest.approx(1.75, abs=0.08)
+        assert ap.mode_text == "OFFBOARD"

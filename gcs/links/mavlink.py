@@ -141,8 +141,14 @@ class MavlinkLink(MavlinkWire):
         start = self.clock.now()
         limit = 2.0 * max(duration, 0.0) + self.config.takeoff_timeout
         disarmed_since: float | None = None
+        seen_takeoff_mode = False
         while v.pos[2] < altitude - tol:
             now = self.clock.now()
+            # PX4 ends its take-off in Hold, sometimes a little short of the altitude
+            seen_takeoff_mode |= v.mode == "TAKEOFF"
+            settled = abs(v.vel[2]) < 0.1 and v.pos[2] > 0.7 * altitude
+            if seen_takeoff_mode and v.mode == "LOITER" and v.in_air() and settled:
+                return
             if v.armed:
                 disarmed_since = None
             elif disarmed_since is None:
