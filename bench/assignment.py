@@ -5,10 +5,10 @@ Instances (seeded): n starts drawn uniformly on the ground (z = 0) at least 0.5 
 square arena sized to n (side max(2 R + 2, 1.5 sqrt(n)) m, R the formation radius), slots from
 ``reference_points(formation, n, spacing=0.5, altitude=1.0)`` at the arena's center (default a
 regular n-gon, "pentagon"). Per n and solver: median time of one ``assign`` call (validation,
-distances, solver and the exact conflict count of the result included; the "(CPA count)" row is
-that count alone) and its ratio to scipy
-``linear_sum_assignment`` on the squared distances measured on the same instances in the same
-run; the makespan gap to the bottleneck optimum (mean and worst), the share of instances at the
+distances, solver and the exact conflict count of the result included; "(CPA count)" is that
+count alone, "(bottleneck core)" the min-max solver alone on the distance matrix) and its ratio to
+scipy ``linear_sum_assignment`` on the squared distances, measured on the same instances in the
+same run; the makespan gap to the bottleneck optimum (mean and worst), the share of instances at the
 optimum, and conflicting pairs per plan at the safety distance (default 0.3 m). FCA-SA runs with
 its default settings up to --sa-max-n, with the collision penalty ("fca-sa") and without it
 ("fca-sa/pure": the paper's objective, makespan only).
@@ -30,6 +30,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from gcs.planner.assignment import AssignmentResult, assign
+from gcs.planner.bottleneck import bottleneck_assignment
 from gcs.planner.collision import count_transition_conflicts
 from gcs.planner.formations import formation_info, reference_points
 
@@ -75,15 +76,18 @@ def timed(fn: Callable[[], object]) -> float:
 
 def run_size(
     n: int, args: argparse.Namespace, rng: np.random.Generator
-) -> tuple[dict[str, Row], list[float], list[float]]:
+) -> tuple[dict[str, Row], list[float], dict[str, list[float]]]:
     rows: dict[str, Row] = {}
     lsa_times: list[float] = []
     cpa_times: list[float] = []
+    core_times: list[float] = []
     count = args.instances if n < 1000 else min(args.instances, args.big_instances)
     for k in range(count):
         starts, slots = instance(n, args.formation, rng)
         sq = cdist(starts, slots, "sqeuclidean")
         lsa_times.append(min(timed(lambda sq=sq: linear_sum_assignment(sq)) for _ in range(3)))
+        dist = np.sqrt(sq)
+        core_times.append(min(timed(lambda d=dist: bottleneck_assignment(d)) for _ in range(3)))
         results: dict[str, AssignmentResult] = {}
         for solver in EXACT:
             results[solver] = min(
@@ -103,7 +107,7 @@ def run_size(
         )
         for name, r in results.items():
             rows.setdefault(name, Row()).add(r, optimum)
-    return rows, lsa_times, cpa_times
+    return rows, lsa_times, {"(CPA count)": cpa_times, "(bottleneck core)": core_times}
 
 
 def machine() -> str:
@@ -142,24 +146,25 @@ def main() -> int:
     )
     print()
     header = (
-        f"{'n':>5} {'solver':<14} {'median ms':>10} {'x scipy':>8} {'gap mean':>9} "
+        f"{'n':>5} {'solver':<17} {'median ms':>10} {'x scipy':>8} {'gap mean':>9} "
         f"{'gap max':>8} {'at opt':>7} {'conflicts':>9}"
     )
     print(header)
     print("-" * len(header))
     rng = np.random.default_rng(args.seed)
     for n in args.sizes:
-        rows, lsa, cpa = run_size(n, args, rng)
+        rows, lsa, parts = run_size(n, args, rng)
         base = statistics.median(lsa)
-        print(f"{n:>5} {'scipy LSA':<14} {base * 1e3:>10.3f} {1.0:>8.2f}")
-        cpa_med = statistics.median(cpa)
-        print(f"{n:>5} {'(CPA count)':<14} {cpa_med * 1e3:>10.3f} {cpa_med / base:>8.1f}")
+        print(f"{n:>5} {'scipy LSA':<17} {base * 1e3:>10.3f} {1.0:>8.3g}")
+        for name, samples in parts.items():
+            med = statistics.median(samples)
+            print(f"{n:>5} {name:<17} {med * 1e3:>10.3f} {med / base:>8.3g}")
         for name, row in rows.items():
             med = statistics.median(row.times)
             gaps = np.array(row.gaps)
             at_opt = 100.0 * np.mean(gaps <= 1e-9)
             print(
-                f"{n:>5} {name:<14} {med * 1e3:>10.3f} {med / base:>8.1f} "
+                f"{n:>5} {name:<17} {med * 1e3:>10.3f} {med / base:>8.3g} "
                 f"{100 * gaps.mean():>8.2f}% {100 * gaps.max():>7.2f}% {at_opt:>6.0f}% "
                 f"{np.mean(row.conflicts):>9.2f}"
             )

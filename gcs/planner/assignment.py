@@ -121,8 +121,10 @@ def assign(
     """Assign every UAV (row of ``starts``) to one slot (row of ``slots``); see the module doc.
 
     ``arena`` is an object with ``xmin xmax ymin ymax zmin zmax`` attributes or a sequence of
-    those six numbers. ``options`` go to FCA-SA (``fca-sa`` and ``auto``): t0, tf, cooling, iters,
-    stall, focus, tie_weight.
+    those six numbers. ``options`` go to FCA-SA (``fca-sa`` and ``auto``): the fields of
+    ``SAParams`` (t0, tf, cooling, iters, stall, focus, chain, tie_weight, conflict_weight).
+    ``init`` starts FCA-SA (for ``auto`` it is one more candidate and the repair's start if
+    better). ``iterations`` counts matching tests plus FCA-SA proposals.
     """
     t_begin = time.perf_counter()
     problem = _problem(starts, slots, kinematics, safety, time_limit, endurance, arena)
@@ -161,11 +163,10 @@ def assign(
         return _result(problem, perm, solver, evaluated, t_begin)
     # auto
     lex, tests = _lexicographic(problem.dist)
-    lex_fit = problem.evaluate(lex)[0]
-    candidates = [(lex_fit, lex, "auto/lexicographic")]
+    lex_eval = problem.evaluate(lex)
+    candidates = [(lex_eval[0], lex, "auto/lexicographic")]
     if start_perm is not None:
         candidates.append((problem.evaluate(start_perm)[0], start_perm, "auto/init"))
-    lex_eval = problem.evaluate(lex)
     if lex_eval[3] > 0:
         seed_perm = min(candidates, key=lambda c: c[0])[1]
         if "iters" not in options:  # a repair from the exact plan: bounded effort at large n

@@ -46,7 +46,8 @@ class Kinematics:
             )
         for name in ("v_max", "a_max"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            numeric = isinstance(value, int | float | np.integer | np.floating)
+            if isinstance(value, bool) or not numeric:
                 raise ValueError(f"{name} must be a number, got {value!r}")
             if not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
