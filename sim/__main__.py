@@ -18,7 +18,9 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] not in _KINDS:
         print(f"usage: python -m sim {{{','.join(_KINDS)}}} [--help]", file=sys.stderr)
         return 2
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
     module = importlib.import_module(_KINDS[argv[0]])
     parser = argparse.ArgumentParser(prog=f"python -m sim {argv[0]}")
     module.add_arguments(parser)
