@@ -61,7 +61,7 @@ class SwarmChanges:
             self._removed.append(self.ids[i])
             if present[i] and st.launched[i] and not st.landing[i]:
                 st.landing[i] = True
-                self._land([self.ids[i]], self._land_time())
+                self._land([self.ids[i]], self._land_time(), critical=False)
         if (
             self.on_removal != "reform"
             or self._held_at is not None

@@ -126,9 +126,11 @@ class PhaseHooks:
         duration = max(float(phase.t1) - tm, 0.1)
         self._land([self.ids[i] for i in np.flatnonzero(todo)], duration)
 
-    def _land(self: ControlLoop, uavs: Sequence[str], duration: float) -> None:
+    def _land(
+        self: ControlLoop, uavs: Sequence[str], duration: float, *, critical: bool = True
+    ) -> None:
         for link, group in self.fleet.by_link(uavs).items():
-            self._command(link.land(group, duration), f"land {group}")
+            self._command(link.land(group, duration), f"land {group}", critical=critical)
 
     def _land_time(self: ControlLoop) -> float:
         if self.land_duration is not None:
@@ -147,7 +149,15 @@ class PhaseHooks:
         self._land([self.ids[i] for i in np.flatnonzero(todo)], self._land_time())
         self.windows.interrupt()
 
-    def _command(self: ControlLoop, coro: Coroutine[Any, Any, None], what: str) -> None:
+    def _command(
+        self: ControlLoop, coro: Coroutine[Any, Any, None], what: str, *, critical: bool = True
+    ) -> None:
+        """Run a link command in the background; a failed critical one lands the swarm.
+
+        Commands to a UAV already out of the swarm (a removed or lost one) are not critical:
+        their failure is an event, not a failsafe.
+        """
+
         async def run() -> None:
             try:
                 await coro
@@ -158,7 +168,7 @@ class PhaseHooks:
                 self._emit(
                     Event(self.t, "command_failed", detail={"command": what, "error": str(exc)})
                 )
-                if self._land_all_at is None:
+                if critical and self._land_all_at is None:
                     self._failsafe = self._failsafe or "command_failed"
                     self._land_requested = "command failed"
 

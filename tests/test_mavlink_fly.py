@@ -134,5 +134,5 @@ async def test_a_vehicle_that_dies_is_reported_lost_and_the_mission_reacts(
     assert 5.0 + 5.0 - 3.0 <= t <= 5.0 + 5.0 + 1.5, out
     before = out.split("link_lost cf3")[0]
     assert "removal" not in before and "window_missed" not in before, out  # the link first
-    assert rc in (0, 1), out  # the flight ran to its end: the others flew on and landed
+    assert rc == 0, out  # the others flew on and landed; the lost one is no failsafe
     assert "land (land" in out, out
