@@ -58,12 +58,34 @@ class FlightError(RuntimeError):
 
 
 def _declared_count(uri: str) -> int | None:
-    """How many vehicles a URI names, when it says (``sim://?n=3``); else None."""
-    if uri.startswith("sim:"):
+    """How many vehicles a URI names, when it says; else None.
+
+    ``sim://?n=3``; a Crazyflie list or range (``udp://127.0.0.1:19850-19854``: 5); a MAVLink
+    URI with ``?n=3`` (or ``expect=3``, or ``sysids=1,2,3``).
+    """
+    from urllib.parse import parse_qsl
+
+    from gcs.links.registry import check_uri
+
+    scheme = check_uri(uri)
+    if scheme == "sim":
         from gcs.links.loopback import parse_sim_uri
 
         n = parse_sim_uri(uri).get("n")
         return int(n) if n is not None else None
+    if scheme in ("radio", "usb", "udp"):
+        from gcs.links.crazyflie_uri import parse_crazyflie_uri
+
+        return len(parse_crazyflie_uri(uri)[0])
+    query = dict(parse_qsl(uri.partition("?")[2]))
+    for key in ("n", "expect"):
+        if key in query:
+            try:
+                return int(query[key])
+            except ValueError:
+                raise ValueError(f"{key}={query[key]!r} in {uri!r} is not a whole number") from None
+    if query.get("sysids"):
+        return len([s for s in query["sysids"].split(",") if s.strip()])
     return None
 
 

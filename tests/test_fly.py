@@ -313,6 +313,13 @@ def test_links_split_the_fleet() -> None:
         build_links(spec, ["sim://", "sim://"], clock)
     with pytest.raises(FlightError, match="carry 6 vehicles but the mission has 5"):
         build_links(spec, ["sim://?n=3", "sim://?n=3"], clock)
+    # Crazyflie lists and ranges, and MAVLink URIs with n=, say how many vehicles they carry
+    mixed = build_links(
+        spec, ["udp://127.0.0.1:19850-19851", "udpin:127.0.0.1:0?n=2", "sim://"], clock
+    )
+    assert [list(lk.options.ids or []) for lk in mixed] == [["u1", "u2"], ["u3", "u4"], ["u5"]]
+    with pytest.raises(FlightError, match=r"n='two'.*is not a whole number"):
+        build_links(spec, ["udpin:127.0.0.1:0?n=two", "sim://"], clock)
 
 
 async def test_two_sim_links_fly_one_swarm() -> None:
