@@ -26,8 +26,9 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# Every benchmark (several minutes); QUICK=1 for a short run of each.
 bench: $(STAMP)
-	$(BIN)/python bench/assignment.py
+	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f $(if $(QUICK),--quick) || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

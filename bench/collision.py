@@ -9,6 +9,7 @@ assignments of random starts to a formation grid.
 
 from __future__ import annotations
 
+import argparse
 import math
 import platform
 import time
@@ -140,6 +141,9 @@ def paper_table() -> None:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="accepted; the run is short anyway")
+    parser.parse_args()
     print(f"collision checks on {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, numpy {np.__version__}")
     print("count = count_transition_conflicts (all pairs, one transition); loop = same CPA in a "
