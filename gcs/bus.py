@@ -29,6 +29,7 @@ import aiomqtt
 import numpy as np
 
 from gcs.config import MqttConfig
+from gcs.recorder import to_jsonable
 from gcs.remote import Command, CommandRefused, Reply, parse_command
 from gcs.types import Event
 
@@ -53,8 +54,21 @@ class BusStats:
     refused: int = 0
 
 
-def _rounded(values: Any) -> list[float]:
-    return [round(float(v), 4) for v in values]
+def _finite(value: Any) -> float | None:
+    v = float(value)
+    return round(v, 4) if np.isfinite(v) else None
+
+
+def _rounded(values: Any) -> list[float | None]:
+    return [_finite(v) for v in values]
+
+
+def _plain(doc: Any) -> Any:
+    """JSON-ready data (NaN -> null); whatever cannot be converted is sent as its text."""
+    try:
+        return to_jsonable(doc, "payload")
+    except ValueError:
+        return str(doc)
 
 
 def _json(doc: Any) -> bytes:
@@ -120,20 +134,31 @@ class Bus:
         )
         self._wake.set()
 
-    def publish_event(self, event: Event) -> None:
+    def publish_event(
+        self, event: Event, *, mission: str | None = None, mission_t: float | None = None
+    ) -> None:
+        """Queue an event (``t`` station time); ``mission``/``mission_t`` when a mission runs."""
         if len(self._events) >= self._max_events:
             self._events.popleft()
             self.stats.events_dropped += 1
-        doc = {"t": round(event.t, 4), "kind": event.kind, "uav": event.uav, "detail": event.detail}
-        self._events.append(json.dumps(doc, separators=(",", ":"), default=str).encode())
+        doc: dict[str, Any] = {
+            "t": _finite(event.t),
+            "kind": event.kind,
+            "uav": event.uav,
+            "detail": _plain(event.detail),
+        }
+        if mission is not None:
+            doc["mission"] = mission
+            doc["mission_t"] = None if mission_t is None else _finite(mission_t)
+        self._events.append(_json(doc))
         self._wake.set()
 
     def publish_progress(self, progress: dict[str, Any]) -> None:
-        self._retained[f"{self.prefix}/mission"] = _json(progress)
+        self._retained[f"{self.prefix}/mission"] = _json(_plain(progress))
         self._wake.set()
 
     def set_status(self, **fields: Any) -> None:
-        self._status.update(fields)
+        self._status.update(_plain(fields))
         self._retained[f"{self.prefix}/status"] = _json(self._status)
         self._wake.set()
 
@@ -222,7 +247,7 @@ class Bus:
                     "id": uid,
                     "pos": _rounded(snap.pos[k]),
                     "vel": _rounded(snap.vel[k]),
-                    "battery": round(float(snap.battery[k]), 4),
+                    "battery": _finite(snap.battery[k]),
                     "status": snap.status[k],
                     "active": bool(snap.active[k]),
                 }
@@ -232,7 +257,12 @@ class Bus:
                     await asyncio.sleep(0)  # let the control loop in between
 
     async def _sender(self, client: aiomqtt.Client) -> None:
+        task = asyncio.current_task()
         while True:
+            # aiomqtt waits for acknowledgements with asyncio.wait_for, which on Python 3.11 can
+            # swallow a cancellation that arrives as the acknowledgement does: re-raise it.
+            if task is not None and task.cancelling():
+                raise asyncio.CancelledError
             await self._wake.wait()
             self._wake.clear()
             await self._flush(client)

@@ -31,6 +31,7 @@ class FleetConfig:
     lost_after: float = 1.0
     connect_timeout: float = 10.0
     options: Mapping[str, Any] = field(default_factory=dict)  # adapter-specific extras
+    starts: tuple[tuple[float, float, float], ...] | None = None  # sim:// only: ENU pads
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,7 +117,7 @@ def _string(value: Any, key: str) -> str:
 
 def _fleet(raw: Any, index: int) -> FleetConfig:
     where = f"fleet[{index}]"
-    known = {"uri", "ids", "telemetry_hz", "lost_after", "connect_timeout", "options"}
+    known = {"uri", "ids", "telemetry_hz", "lost_after", "connect_timeout", "options", "starts"}
     table = _take(raw, where, known)
     if "uri" not in table:
         raise ConfigError(f"{where}.uri is missing: every fleet needs a link URI")
@@ -131,6 +132,7 @@ def _fleet(raw: Any, index: int) -> FleetConfig:
     options = table.get("options", {})
     if not isinstance(options, Mapping):
         raise ConfigError(f"{where}.options must be a table, got {options!r}")
+    starts = _starts(table["starts"], where, uri, len(ids)) if "starts" in table else None
     return FleetConfig(
         uri=uri,
         ids=tuple(ids),
@@ -142,7 +144,28 @@ def _fleet(raw: Any, index: int) -> FleetConfig:
             table.get("connect_timeout", 10.0), f"{where}.connect_timeout", positive=True
         ),
         options=dict(options),
+        starts=starts,
     )
+
+
+def _starts(raw: Any, where: str, uri: str, n_ids: int) -> tuple[tuple[float, float, float], ...]:
+    """Start pads of a simulated fleet: one [x, y] or [x, y, z] per id."""
+    if not uri.startswith("sim:"):
+        raise ConfigError(
+            f"{where}.starts is only for sim:// fleets (real vehicles are where they are)"
+        )
+    if not isinstance(raw, list) or len(raw) != n_ids:
+        raise ConfigError(
+            f"{where}.starts must list one [x, y] or [x, y, z] per id ({n_ids}), got {raw!r}"
+        )
+    out: list[tuple[float, float, float]] = []
+    for k, point in enumerate(raw):
+        key = f"{where}.starts[{k}]"
+        if not isinstance(point, list) or len(point) not in (2, 3):
+            raise ConfigError(f"{key} must be [x, y] or [x, y, z], got {point!r}")
+        xyz = [_number(v, key) for v in point] + [0.0] * (3 - len(point))
+        out.append((xyz[0], xyz[1], xyz[2]))
+    return tuple(out)
 
 
 def _mqtt(raw: Any) -> MqttConfig:
@@ -235,6 +258,17 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
                     f"fleet[{i}].ids repeats UAV id {uid!r} (already in fleet[{seen[uid]}])"
                 )
             seen[uid] = i
+    arena = _arena(station["arena"]) if "arena" in station else ArenaBounds()
+    for i, fleet in enumerate(fleets):
+        for k, (x, y, z) in enumerate(fleet.starts or ()):
+            if not (
+                arena.xmin <= x <= arena.xmax
+                and arena.ymin <= y <= arena.ymax
+                and arena.zmin <= z <= arena.zmax
+            ):
+                raise ConfigError(
+                    f"fleet[{i}].starts[{k}] ({x:g}, {y:g}, {z:g}) is outside station.arena"
+                )
     speed = station.get("speed", "realtime")
     if not (speed in ("realtime", "max") or (isinstance(speed, int | float) and speed > 0)):
         raise ConfigError(
@@ -253,7 +287,7 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
         safety_distance=_number(
             station.get("safety_distance", 0.3), "station.safety_distance", positive=True
         ),
-        arena=_arena(station["arena"]) if "arena" in station else ArenaBounds(),
+        arena=arena,
         log_dir=base_dir / _string(station.get("log_dir", "logs"), "station.log_dir"),
         mission_dir=base_dir
         / _string(station.get("mission_dir", "missions"), "station.mission_dir"),

@@ -1,0 +1,420 @@
+"""The station: fleets, at most one mission at a time, idle-hold, telemetry, remote commands.
+
+``Station`` is the bus's ``CommandHandler``. Modes: ``starting`` (fleets connecting), ``idle``
+(no mission: vehicles on the ground stay idle, airborne ones are told to hold position once),
+``mission`` (a ``MissionRun`` flies), ``stopping`` (shutdown: everything lands).
+
+``monitor()`` runs at the bus's state rate on the station clock: it watches the links (stale
+telemetry -> gone), holds airborne UAVs between missions, and publishes per-UAV state, the
+station status (when it changes) and the mission progress (each phase and once a second).
+Commands (``gcs.remote``): start, abort, land, estop, remove, add, status; each is answered at
+once with accepted or refused and the reason. See docs/bus.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from gcs.bus import Bus
+from gcs.clock import Clock
+from gcs.config import StationConfig
+from gcs.fleet import STATUSES, status_code
+from gcs.mission_run import MissionRefused, MissionRun
+from gcs.remote import Command, Reply, accepted, refused
+from gcs.station_links import StationLinks
+from gcs.station_missions import Refusal, check_against_station, load_requested, log_path
+from gcs.types import Event, VehicleStatus
+
+log = logging.getLogger(__name__)
+
+_HOLD_CODES = np.array([status_code(VehicleStatus.TAKEOFF), status_code(VehicleStatus.FLYING)])
+_GROUND_CODES = np.array(
+    [status_code(s) for s in (VehicleStatus.IDLE, VehicleStatus.ARMED, VehicleStatus.LANDED)]
+)
+GROUND_Z = 0.05
+
+
+class Station:
+    """See the module docstring."""
+
+    def __init__(self, cfg: StationConfig, clock: Clock, bus: Bus | None = None) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.bus = bus
+        self.links = StationLinks(cfg, clock, self.event)
+        self.fleet = self.links.fleet
+        self.mode = "starting"
+        self.mission: MissionRun | None = None
+        self.last_mission: dict[str, Any] | None = None
+        self.missions_flown = 0
+        self.events: deque[Event] = deque(maxlen=2000)  # recent events, station time
+        self.idle = asyncio.Event()
+        self.on_mission_end: Callable[[MissionRun], None] | None = None
+        self._preparing = False
+        self._held: set[str] = set()
+        self._landing: set[str] = set()
+        self._lost: set[str] = set()
+        self._status_doc: dict[str, Any] | None = None
+        self._progress_at = float("-inf")
+        self._progress_phase: str | None = None
+        self._tasks: set[asyncio.Task[Any]] = set()
+
+    # -- events -----------------------------------------------------------------------------
+
+    def event(self, e: Event) -> None:
+        """A station event (``t`` station time)."""
+        self.events.append(e)
+        if self.bus is not None:
+            self.bus.publish_event(e)
+
+    def _mission_event(self, run: MissionRun, e: Event) -> None:
+        t0 = run.loop.t0 if run.loop is not None else self.clock.now()
+        station_event = Event(t0 + e.t, e.kind, e.uav, e.detail)
+        self.events.append(station_event)
+        if self.bus is not None:
+            self.bus.publish_event(station_event, mission=run.name, mission_t=e.t)
+        if e.kind in ("phase_start", "mission_end"):
+            self._publish_progress(run)
+
+    def _spawn(self, coro: Any) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    # -- state ------------------------------------------------------------------------------
+
+    def ready(self) -> None:
+        """The fleets are connected (or failed): the station takes commands for missions."""
+        if self.mode == "starting":
+            self.mode = "idle"
+            self.idle.set()
+        self.publish_status()
+
+    def airborne(self) -> list[str]:
+        snap = self.fleet.snapshot()
+        on_ground = np.isin(snap.status, _GROUND_CODES) | (
+            np.nan_to_num(snap.pos[:, 2], nan=0.0) < GROUND_Z
+        )
+        flying = snap.present & ~on_ground & (snap.status != status_code(VehicleStatus.EMERGENCY))
+        return [u for u, f in zip(snap.ids, flying, strict=True) if f]
+
+    def status_doc(self) -> dict[str, Any]:
+        run = self.mission
+        doc: dict[str, Any] = {
+            "station": self.cfg.name,
+            "mode": self.mode,
+            "mission": run.name if run is not None else None,
+            "mission_state": run.state if run is not None else None,
+            "phase": run.phase if run is not None else None,
+            "uavs": list(self.links.station_ids()),
+            "connected": [u for u in self.links.station_ids() if self.links.connected(u)],
+            "airborne": self.airborne(),
+            "fleets": self.links.status(),
+            "missions_flown": self.missions_flown,
+            "last_mission": (
+                {k: self.last_mission.get(k) for k in ("mission", "state", "success", "log")}
+                if self.last_mission is not None
+                else None
+            ),
+        }
+        return doc
+
+    def publish_status(self) -> None:
+        doc = self.status_doc()
+        if doc != self._status_doc:
+            self._status_doc = doc
+            if self.bus is not None:
+                self.bus.set_status(**doc)
+
+    def _publish_progress(self, run: MissionRun) -> None:
+        self._progress_at = self.clock.now()
+        self._progress_phase = run.phase
+        if self.bus is not None:
+            self.bus.publish_progress(run.progress())
+
+    # -- the monitor ------------------------------------------------------------------------
+
+    async def monitor(self) -> None:
+        """Watch links, hold between missions, publish state/status/progress (see above)."""
+        rate = self.cfg.mqtt.state_rate if self.cfg.mqtt is not None else 10.0
+        period = 1.0 / rate
+        t0 = self.clock.now()
+        k = 0
+        while True:
+            k += 1
+            await self.clock.sleep_until(t0 + k * period)
+            try:
+                self.tick()
+            except Exception:  # the monitor must outlive any one bad sample
+                log.exception("station monitor tick failed")
+            now = self.clock.now()
+            if now > t0 + (k + 1) * period:  # fell behind: keep the phase, skip the backlog
+                k = int((now - t0) / period)
+
+    def tick(self) -> None:
+        now = self.clock.now()
+        self.links.watch()
+        run = self.mission
+        if run is None and self.mode in ("idle", "stopping"):
+            self._presence_events(now)
+            self._idle_hold()
+        snap = self.fleet.snapshot()
+        has = np.isfinite(snap.stamp)
+        if self.bus is not None and has.any():
+            ids = tuple(u for u, h in zip(snap.ids, has, strict=True) if h)
+            active = run.active(ids) if run is not None else np.zeros(len(ids), dtype=bool)
+            status = [STATUSES[int(c)].value for c in snap.status[has]]
+            self.bus.publish_state(
+                now, ids, snap.pos[has], snap.vel[has], snap.battery[has], status, active
+            )
+        if (
+            run is not None
+            and run.running
+            and (run.phase != self._progress_phase or now - self._progress_at >= 1.0)
+        ):
+            self._publish_progress(run)
+        self.publish_status()
+
+    def _presence_events(self, now: float) -> None:
+        for uav, present, reason in self.fleet.drain_changes():
+            if not present and uav not in self._lost:
+                self._lost.add(uav)
+                self.event(Event(now, "link_lost", uav, {"reason": reason}))
+            elif present and uav in self._lost:
+                self._lost.discard(uav)
+                self.event(Event(now, "link_restored", uav, {"reason": reason}))
+
+    def _idle_hold(self) -> None:
+        """Airborne UAVs outside a mission hold position (told once); landed ones are forgotten."""
+        snap = self.fleet.snapshot()
+        on_ground = np.isin(snap.status, _GROUND_CODES) | (
+            np.nan_to_num(snap.pos[:, 2], nan=1.0) < GROUND_Z
+        )
+        for u, g in zip(snap.ids, on_ground, strict=True):
+            if g:
+                self._held.discard(u)
+                self._landing.discard(u)
+        hold = snap.present & np.isin(snap.status, _HOLD_CODES) & ~on_ground
+        todo = [
+            u
+            for u, h in zip(snap.ids, hold, strict=True)
+            if h and u not in self._held and u not in self._landing
+        ]
+        if todo:
+            self._held.update(todo)
+            self.event(Event(self.clock.now(), "hold", detail={"uavs": todo}))
+            self._spawn(self.links.stop_airborne(todo))
+
+    # -- missions ---------------------------------------------------------------------------
+
+    def _land_duration(self, uavs: list[str]) -> float:
+        snap = self.fleet.snapshot()
+        z = [snap.pos[snap.ids.index(u), 2] for u in uavs if u in snap.ids]
+        top = max([float(v) for v in z if np.isfinite(v)], default=1.0)
+        return float(min(max(top / 0.4, 2.0), 10.0))
+
+    def _mission_done(self, run: MissionRun) -> None:
+        self.last_mission = run.progress()
+        self.missions_flown += 1
+        self.mission = None
+        self.fleet.drain_changes()  # the loop's business while it flew
+        self._held.clear()
+        if self.mode == "mission":
+            self.mode = "idle"
+        self.idle.set()
+        if self.bus is not None:
+            self.bus.publish_progress(self.last_mission)
+        log.info("mission %s ended: %s", run.name, run.state)
+        if run.state != "estopped" and self.mode != "stopping":
+            self._idle_hold()
+        self.publish_status()
+        if self.on_mission_end is not None:
+            self.on_mission_end(run)
+
+    async def _start(self, cmd: Command) -> Reply:
+        if self.mode == "stopping":
+            return refused(cmd, "the station is shutting down")
+        if self.mode == "starting":
+            return refused(cmd, "the station is still connecting its fleets")
+        if self.mission is not None or self._preparing:
+            name = self.mission.name if self.mission is not None else "another"
+            return refused(cmd, f"a mission is already running ({name}); abort or land it first")
+        try:
+            spec, name = load_requested(cmd.args, self.cfg)
+            check_against_station(
+                spec,
+                self.cfg,
+                self.links.station_ids(),
+                self.links.connected,
+                lambda u: u in self._landing,
+            )
+        except Refusal as exc:
+            return refused(cmd, str(exc))
+        run = MissionRun(
+            spec,
+            name,
+            self.fleet,
+            self.clock,
+            rate=self.cfg.control_rate,
+            log_path=log_path(self.cfg.log_dir, name),
+            header={"station": self.cfg.name, "command": cmd.id},
+            on_event=self._mission_event,
+        )
+        self._preparing = True
+        try:
+            await run.prepare()
+        except MissionRefused as exc:
+            return refused(cmd, str(exc))
+        finally:
+            self._preparing = False
+        if self.mode != "idle":  # shut down (or not ready) while planning
+            return refused(cmd, f"the station is {self.mode}")
+        self.mission = run
+        self.mode = "mission"
+        self.idle.clear()
+        task = run.start()
+        task.add_done_callback(lambda _t: self._mission_done(run))
+        self._publish_progress(run)
+        self.publish_status()
+        return accepted(
+            cmd,
+            mission=name,
+            makespan=round(float(run.plan.makespan), 3),
+            uavs=list(run.plan.uav_ids),
+            log=str(run.log_path),
+        )
+
+    # -- commands ---------------------------------------------------------------------------
+
+    async def handle_command(self, cmd: Command) -> Reply:
+        log.info("command %s %s (%s)", cmd.cmd, cmd.args or "", cmd.id)
+        handler = {
+            "start": self._start,
+            "abort": self._abort,
+            "land": self._land,
+            "estop": self._estop,
+            "remove": self._remove,
+            "add": self._add,
+            "status": self._status,
+        }[cmd.cmd]
+        return await handler(cmd)
+
+    def _unknown(self, uav: str) -> str | None:
+        ids = self.links.station_ids()
+        if uav in ids:
+            return None
+        return f"unknown UAV {uav!r}; the station has {', '.join(ids) or 'no UAVs'}"
+
+    async def _abort(self, cmd: Command) -> Reply:
+        run = self.mission
+        if run is None or not run.running:
+            return refused(cmd, "no mission is running (airborne UAVs already hold)")
+        run.abort()
+        return accepted(cmd, mission=run.name, action="hold")
+
+    async def _land(self, cmd: Command) -> Reply:
+        run = self.mission
+        in_mission: list[str] = []
+        if run is not None and run.running:
+            run.land("land command")
+            in_mission = list(run.plan.uav_ids)
+        others = [u for u in self.airborne() if u not in in_mission and u not in self._landing]
+        if others:
+            self._landing.update(others)
+            self._held.difference_update(others)
+            self._spawn(self.links.land(others, self._land_duration(others)))
+        self.event(Event(self.clock.now(), "land_all", detail={"reason": "land command"}))
+        return accepted(cmd, mission=run.name if run is not None else None, uavs=others)
+
+    async def _estop(self, cmd: Command) -> Reply:
+        uav = cmd.args.get("uav")
+        run = self.mission
+        if uav is not None:
+            reason = self._unknown(uav)
+            if reason is not None:
+                return refused(cmd, reason)
+            if run is not None and run.running and uav in run.swarm():
+                run.remove(uav, "estop")
+            targets = [uav]
+        else:
+            if run is not None and run.running:
+                run.estop()
+            targets = [u for u in self.fleet.ids if self.fleet.link_of(u) is not None]
+        self.event(Event(self.clock.now(), "estop", uav, {"uavs": targets}))
+        failed = await self.links.emergency_stop(targets)
+        self._held.difference_update(targets)
+        if failed:
+            return refused(cmd, f"emergency stop failed for {', '.join(failed)}")
+        return accepted(cmd, uavs=targets)
+
+    async def _remove(self, cmd: Command) -> Reply:
+        uav = cmd.args["uav"]
+        reason = self._unknown(uav)
+        if reason is None:
+            run = self.mission
+            reason = "no mission is running" if run is None else run.remove(uav)
+        if reason is not None:
+            return refused(cmd, reason)
+        return accepted(cmd, uav=uav, on_removal=self.mission.spec.monitor.on_removal)  # type: ignore[union-attr]
+
+    async def _add(self, cmd: Command) -> Reply:
+        uav = cmd.args["uav"]
+        reason = self._unknown(uav)
+        if reason is None:
+            run = self.mission
+            reason = "no mission is running" if run is None else run.add(uav)
+        if reason is not None:
+            return refused(cmd, reason)
+        return accepted(cmd, uav=uav)
+
+    async def _status(self, cmd: Command) -> Reply:
+        doc = self.status_doc()
+        run = self.mission
+        doc["progress"] = run.progress() if run is not None else self.last_mission
+        return accepted(cmd, **doc)
+
+    # -- shutdown ---------------------------------------------------------------------------
+
+    async def _until(self, done: Callable[[], bool], timeout: float, force: asyncio.Event) -> bool:
+        """Wait on the station clock until ``done()`` (True) or the timeout/force (False)."""
+        deadline = self.clock.now() + timeout
+        while not done():
+            if force.is_set() or self.clock.now() >= deadline:
+                return False
+            await self.clock.sleep(0.05)
+        return True
+
+    async def shutdown(self, force: asyncio.Event | None = None) -> None:
+        """Land every airborne UAV (the mission's loop lands its swarm), then close the links."""
+        force = force or asyncio.Event()
+        self.mode = "stopping"
+        self.publish_status()
+        run = self.mission
+        if run is not None and run.task is not None:
+            run.land("shutdown")
+            budget = run.spec.timing.landing + 15.0
+            if not await self._until(run.task.done, budget, force):
+                log.warning("mission %s did not land in time; cancelling it", run.name)
+                run.task.cancel()
+            await asyncio.wait([run.task])
+            if not run.task.cancelled() and run.task.exception() is not None:
+                log.error("mission %s ended with %r", run.name, run.task.exception())
+        others = [u for u in self.airborne() if u not in self._landing]
+        if others:
+            self._landing.update(others)
+            self.event(Event(self.clock.now(), "land_all", detail={"reason": "shutdown"}))
+            await self.links.land(others, self._land_duration(others))
+        if self._landing:
+            landed = await self._until(lambda: not self.airborne(), 20.0, force)
+            if not landed:
+                log.warning("still airborne at shutdown: %s", ", ".join(self.airborne()))
+        self.tick()
+        for task in list(self._tasks):
+            task.cancel()
+        await self.links.close_all()
