@@ -56,9 +56,11 @@ class Station:
         self.events: deque[Event] = deque(maxlen=2000)  # recent events, station time
         self.idle = asyncio.Event()
         self.on_mission_end: Callable[[MissionRun], None] | None = None
+        self.listeners: list[Callable[[Event], None]] = []  # every event, station time
         self._preparing = False
         self._held: set[str] = set()
         self._landing: set[str] = set()
+        self._cut: set[str] = set()  # emergency-stopped, until they are on the ground
         self._lost: set[str] = set()
         self._status_doc: dict[str, Any] | None = None
         self._progress_at = float("-inf")
@@ -69,14 +71,19 @@ class Station:
 
     def event(self, e: Event) -> None:
         """A station event (``t`` station time)."""
-        self.events.append(e)
+        self._record(e)
         if self.bus is not None:
             self.bus.publish_event(e)
+
+    def _record(self, e: Event) -> None:
+        self.events.append(e)
+        for listener in self.listeners:
+            listener(e)
 
     def _mission_event(self, run: MissionRun, e: Event) -> None:
         t0 = run.loop.t0 if run.loop is not None else self.clock.now()
         station_event = Event(t0 + e.t, e.kind, e.uav, e.detail)
-        self.events.append(station_event)
+        self._record(station_event)
         if self.bus is not None:
             self.bus.publish_event(station_event, mission=run.name, mission_t=e.t)
         if e.kind in ("phase_start", "mission_end"):
@@ -200,11 +207,12 @@ class Station:
             if g:
                 self._held.discard(u)
                 self._landing.discard(u)
+                self._cut.discard(u)
         hold = snap.present & np.isin(snap.status, _HOLD_CODES) & ~on_ground
         todo = [
             u
             for u, h in zip(snap.ids, hold, strict=True)
-            if h and u not in self._held and u not in self._landing
+            if h and u not in self._held and u not in self._landing and u not in self._cut
         ]
         if todo:
             self._held.update(todo)
@@ -346,6 +354,7 @@ class Station:
             if run is not None and run.running:
                 run.estop()
             targets = [u for u in self.fleet.ids if self.fleet.link_of(u) is not None]
+        self._cut.update(targets)
         self.event(Event(self.clock.now(), "estop", uav, {"uavs": targets}))
         failed = await self.links.emergency_stop(targets)
         self._held.difference_update(targets)

@@ -12,6 +12,7 @@ from gcs.clock import Clock
 from gcs.config import StationConfig
 from gcs.daemon import serve
 from gcs.station import Station
+from gcs.types import Event
 from sim.mavlink import MavlinkSim, SimConfig
 
 
@@ -76,3 +77,53 @@ async def until(predicate: Any, timeout: float, what: str, step: float = 0.02) -
         if loop.time() > deadline:
             raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         await asyncio.sleep(step)
+
+
+class Events:
+    """Every event of a station (station time), with waits on the ones to come."""
+
+    def __init__(self, station: Station) -> None:
+        self.seen: list[Event] = []
+        self._waiters: list[tuple[Any, asyncio.Future[Event]]] = []
+        station.listeners.append(self._on)
+
+    def _on(self, e: Event) -> None:
+        self.seen.append(e)
+        for pred, fut in list(self._waiters):
+            if not fut.done() and pred(e):
+                fut.set_result(e)
+
+    def of(self, kind: str) -> list[Event]:
+        return [e for e in self.seen if e.kind == kind]
+
+    async def wait(
+        self,
+        kind: str,
+        uav: str | None = None,
+        timeout: float = 30.0,
+        after: int = 0,
+        **detail: Any,
+    ) -> Event:
+        """The first event of ``kind`` (and ``uav``, detail values) from index ``after`` on."""
+
+        def pred(e: Event) -> bool:
+            return (
+                e.kind == kind
+                and (uav is None or e.uav == uav)
+                and all(e.detail.get(k) == v for k, v in detail.items())
+            )
+
+        for e in self.seen[after:]:
+            if pred(e):
+                return e
+        fut: asyncio.Future[Event] = asyncio.get_running_loop().create_future()
+        self._waiters.append((pred, fut))
+        try:
+            return await asyncio.wait_for(fut, timeout)
+        except TimeoutError:
+            kinds = [e.kind for e in self.seen[-12:]]
+            raise AssertionError(
+                f"no {kind} event {detail} within {timeout} s; last: {kinds}"
+            ) from None
+        finally:
+            self._waiters.remove((pred, fut))
