@@ -314,4 +314,9 @@ def load_mission(path: str | Path) -> MissionSpec:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise MissionError(f"cannot be read ({exc.strerror})", source=str(p)) from None
+    except UnicodeDecodeError as exc:
+        raise MissionError(
+            f"is not a UTF-8 text file (byte {exc.start} is 0x{exc.object[exc.start]:02x})",
+            source=str(p),
+        ) from None
     return parse_mission(text, source=str(p))

@@ -49,32 +49,73 @@ def join(path: str, key: str | int) -> str:
     return f"{path}.{key}" if path else key
 
 
-def _build(node: yaml.Node, path: str, lines: dict[str, int], source: str) -> Any:
-    lines.setdefault(path, node.start_mark.line + 1)
-    if isinstance(node, yaml.MappingNode):
+MAX_VALUES = 100_000  # values in one file, every use of an alias counted: refuses alias bombs
+MAX_DEPTH = 64  # nesting levels of mappings and lists
+
+
+class _Builder:
+    """Plain values from a composed node tree, recording the line of every field path."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.lines: dict[str, int] = {}
+        self.count = 0
+        self.open: set[int] = set()  # nodes being built: an alias to one of them is a cycle
+        self.constructor = yaml.constructor.SafeConstructor()
+
+    def fail(self, problem: str, path: str, node: yaml.Node) -> MissionError:
+        line = node.start_mark.line + 1
+        return MissionError(problem, path=path or None, line=line, source=self.source)
+
+    def scalar(self, node: yaml.Node, path: str) -> Any:
+        try:
+            return self.constructor.construct_object(node)
+        except yaml.YAMLError as exc:
+            reason = getattr(exc, "problem", None) or "it cannot be read"
+            problem = f"has a value that YAML cannot read safely ({reason})"
+            raise self.fail(problem, path, node) from None
+
+    def build(self, node: yaml.Node, path: str, depth: int = 0) -> Any:
+        self.lines.setdefault(path, node.start_mark.line + 1)
+        self.count += 1
+        if self.count > MAX_VALUES:
+            raise self.fail(f"holds more than {MAX_VALUES} values (aliases expanded)", "", node)
+        if depth > MAX_DEPTH:
+            raise self.fail(f"is nested deeper than {MAX_DEPTH} levels", path, node)
+        if not isinstance(node, yaml.MappingNode | yaml.SequenceNode):
+            return self.scalar(node, path)
+        if id(node) in self.open:
+            raise self.fail("contains itself through an alias", path, node)
+        self.open.add(id(node))
+        try:
+            if isinstance(node, yaml.SequenceNode):
+                return [
+                    self.build(item, join(path, i), depth + 1) for i, item in enumerate(node.value)
+                ]
+            return self.mapping(node, path, depth)
+        finally:
+            self.open.discard(id(node))
+
+    def mapping(self, node: yaml.MappingNode, path: str, depth: int) -> dict[str, Any]:
         out: dict[str, Any] = {}
-        constructor = yaml.constructor.SafeConstructor()
         for key_node, value_node in node.value:
             if not isinstance(key_node, yaml.ScalarNode):
-                raise MissionError(
-                    "has a key that is not a plain name",
-                    path=path or None,
-                    line=key_node.start_mark.line + 1,
-                    source=source,
-                )
-            key = constructor.construct_object(key_node)
+                raise self.fail("has a key that is not a plain name", path, key_node)
+            key = self.scalar(key_node, path)
             if not isinstance(key, str):
                 key = str(key)
             child = join(path, key)
             if key in out:
-                raise MissionError(
-                    "is given twice", path=child, line=key_node.start_mark.line + 1, source=source
-                )
-            out[key] = _build(value_node, child, lines, source)
+                raise self.fail("is given twice", child, key_node)
+            out[key] = self.build(value_node, child, depth + 1)
         return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_build(item, join(path, i), lines, source) for i, item in enumerate(node.value)]
-    return yaml.constructor.SafeConstructor().construct_object(node)
+
+
+def _reader_problem(exc: yaml.YAMLError) -> str:
+    """One line about a YAML error (PyYAML's own text spans several lines)."""
+    if isinstance(exc, yaml.reader.ReaderError):
+        return f"{exc.reason} at character {exc.position}"
+    return str(exc).splitlines()[0] if str(exc) else "syntax error"
 
 
 def compose_yaml(text: str, source: str = "<inline>") -> tuple[Any, dict[str, int]]:
@@ -87,11 +128,13 @@ def compose_yaml(text: str, source: str = "<inline>") -> tuple[Any, dict[str, in
         problem = exc.problem or exc.context or "syntax error"
         raise MissionError(f"is not valid YAML ({problem})", line=line, source=source) from None
     except yaml.YAMLError as exc:
-        raise MissionError(f"is not valid YAML ({exc})", source=source) from None
+        raise MissionError(f"is not valid YAML ({_reader_problem(exc)})", source=source) from None
+    except RecursionError:
+        raise MissionError("is nested too deeply to be a mission file", source=source) from None
     if node is None:
         raise MissionError("is empty: a mission needs at least `type` and `fleet`", source=source)
-    lines: dict[str, int] = {}
-    return _build(node, "", lines, source), lines
+    builder = _Builder(source)
+    return builder.build(node, ""), builder.lines
 
 
 @dataclass

@@ -537,3 +537,52 @@ def test_faults_are_parsed() -> None:
     assert faults[0].to == (3.2, 0.3, 0.0)
     assert faults[1].accel == (1.0, 0.0, 0.0) and faults[1].duration == 0.5
     assert faults[2].pos == (3.2, 3.2, 0.0)
+
+
+# -- YAML that is not a mission: one sentence, never a traceback ---------------------------------
+
+
+def test_an_alias_that_contains_itself() -> None:
+    text = "type: navigation\nfleet: &a [*a]\n"
+    err = refuse(text)
+    assert_names(err, "fleet[0]", 2)
+    assert "contains itself through an alias" in str(err)
+
+
+def test_an_alias_bomb_is_refused_quickly() -> None:
+    rows = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    rows += [f"a{k}: &a{k} [{', '.join([f'*a{k - 1}'] * 10)}]" for k in range(1, 9)]  # 10^9
+    err = refuse("type: navigation\n" + "\n".join(rows) + "\n")
+    assert "holds more than 100000 values (aliases expanded)" in str(err)
+    assert err.path is None and err.line is not None
+
+
+def test_nesting_too_deep() -> None:
+    assert "nested deeper than 64 levels" in str(refuse("type: " + "[" * 100 + "]" * 100 + "\n"))
+    assert "nested too deeply" in str(refuse("type: " + "[" * 5000 + "]" * 5000 + "\n"))
+
+
+@pytest.mark.parametrize("tag", ["!!python/object:os.system", "!custom"])
+def test_a_tag_that_safe_yaml_cannot_build(tag: str) -> None:
+    err = refuse(f"type: navigation\nname: {tag} x\n")
+    assert_names(err, "name", 2)
+    assert "cannot read safely" in str(err)
+
+
+def test_a_control_character_is_one_line() -> None:
+    err = refuse("type: navigation\x00\n")
+    assert "is not valid YAML (special characters are not allowed at character 16)" in str(err)
+    assert str(err).count("\n") == 0
+
+
+def test_binary_and_directory_files(tmp_path: Path) -> None:
+    blob = tmp_path / "blob.yaml"
+    blob.write_bytes(b"type: nav\xff\xfe\x00")
+    with pytest.raises(
+        MissionError, match=r"blob\.yaml: is not a UTF-8 text file \(byte 9 is 0xff\)"
+    ):
+        load_mission(blob)
+    with pytest.raises(MissionError, match="cannot be read"):
+        load_mission(tmp_path)
+
+
