@@ -10,6 +10,7 @@ and refuses keys it was never asked for (``done()``).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,6 +53,10 @@ def join(path: str, key: str | int) -> str:
 MAX_VALUES = 100_000  # values in one file, every use of an alias counted: refuses alias bombs
 MAX_DEPTH = 64  # nesting levels of mappings and lists
 
+# YAML 1.2 reads ``1e-3`` as a number, PyYAML (YAML 1.1) as text: accept the plain, unquoted form
+_EXPONENT_FLOAT = re.compile(r"[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+")
+_STR_TAG = "tag:yaml.org,2002:str"
+
 
 class _Builder:
     """Plain values from a composed node tree, recording the line of every field path."""
@@ -68,6 +73,8 @@ class _Builder:
         return MissionError(problem, path=path or None, line=line, source=self.source)
 
     def scalar(self, node: yaml.Node, path: str) -> Any:
+        if node.tag == _STR_TAG and node.style is None and _EXPONENT_FLOAT.fullmatch(node.value):
+            return float(node.value.replace("_", ""))
         try:
             return self.constructor.construct_object(node)
         except yaml.YAMLError as exc:

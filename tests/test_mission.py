@@ -539,6 +539,17 @@ def test_faults_are_parsed() -> None:
     assert faults[2].pos == (3.2, 3.2, 0.0)
 
 
+# -- numbers that are not numbers, values out of range ----------------------------------------
+
+
+def test_an_exponent_without_a_dot_is_a_number() -> None:
+    # YAML 1.1 (PyYAML) would read 5e-2 as text; YAML 1.2 and every reader of the file: a number
+    spec = parse_mission(NAV + "limits: {a_max: 2e0, safety: 3E-1}\n")
+    assert spec.limits.a_max == 2.0 and spec.limits.safety == pytest.approx(0.3)
+    text = NAV + "limits: {a_max: '2e0'}\n"  # quoted: text, as written
+    assert "limits.a_max must be a number, got the text '2e0'" in str(refuse(text))
+
+
 # -- YAML that is not a mission: one sentence, never a traceback ---------------------------------
 
 
