@@ -542,6 +542,32 @@ def test_faults_are_parsed() -> None:
 # -- numbers that are not numbers, values out of range ----------------------------------------
 
 
+@pytest.mark.parametrize(
+    ("old", "new", "field", "problem"),
+    [
+        ("spacing: 1.0", "spacing: .nan", "formation.spacing", "must be finite, got nan"),
+        ("[0.9, 0.9, 0.0]", "[0.9, .inf, 0.0]", "fleet[0].start[1]", "must be finite, got inf"),
+        ("[2.3, 2.3]", "[2.3, -.inf]", "navigation.landmarks[0][1]", "must be finite, got -inf"),
+    ],
+)
+def test_nan_and_infinity_are_refused(old: str, new: str, field: str, problem: str) -> None:
+    text = NAV.replace(old, new)
+    err = refuse(text)
+    assert_names(err, field, line_of(text, new))
+    assert problem in str(err)
+
+
+def test_nan_in_a_mapping_is_refused() -> None:
+    doc = {
+        "type": "navigation",
+        "fleet": [{"id": "a", "start": [1, 1, 0]}, {"id": "b", "start": [2, 1, 0]}],
+        "formation": {"kind": "line", "center": [1.5, 1.75]},
+        "navigation": {"landmarks": [[1.5, float("nan")]]},
+    }
+    with pytest.raises(MissionError, match=r"navigation\.landmarks\[0\]\[1\] must be finite"):
+        parse_mission(doc)
+
+
 def test_an_exponent_without_a_dot_is_a_number() -> None:
     # YAML 1.1 (PyYAML) would read 5e-2 as text; YAML 1.2 and every reader of the file: a number
     spec = parse_mission(NAV + "limits: {a_max: 2e0, safety: 3E-1}\n")
