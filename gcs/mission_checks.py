@@ -48,8 +48,13 @@ def _kin_text(kin: Kinematics) -> str:
     return f"v_max {kin.v_max:g} m/s and a_max {kin.a_max:g} m/s^2"
 
 
+def _num(x: float) -> str:
+    """A length or time for a message: two decimals, or three digits when it is huge."""
+    return f"{x:.2f}" if abs(x) < 1e6 else f"{x:.3g}"
+
+
 def _fmt(p: tuple[float, ...] | np.ndarray) -> str:
-    return "(" + ", ".join(f"{float(x):.2f}" for x in p) + ")"
+    return "(" + ", ".join(_num(float(x)) for x in p) + ")"
 
 
 class _Checker:
@@ -128,7 +133,7 @@ class _Checker:
         if self.kin.duration(dist) > limit + 1e-9:
             raise self.fail(
                 path,
-                f"{lead}is {dist:.2f} m {where}, more than the {reach(self.kin, limit):.2f} m "
+                f"{lead}is {_num(dist)} m {where}, more than the {_num(reach(self.kin, limit))} m "
                 f"that {_kin_text(self.kin)} allow within the {limit:g} s leg limit (timing.leg)",
             )
 
@@ -213,16 +218,16 @@ def _climb_and_land(c: _Checker) -> None:
         if need > t.takeoff + 1e-9:
             raise c.fail(
                 "timing.takeoff",
-                f"{t.takeoff:g} s is shorter than the {need:.2f} s that {_kin_text(c.kin)} need to "
-                f"climb {max(climbs):.2f} m to the formation altitude",
+                f"{t.takeoff:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need "
+                f"to climb {_num(max(climbs))} m to the formation altitude",
             )
     drop = alt - spec.arena.zmin
     need = float(c.kin.duration(drop))
     if need > t.landing + 1e-9:
         raise c.fail(
             "timing.landing",
-            f"{t.landing:g} s is shorter than the {need:.2f} s that {_kin_text(c.kin)} need to "
-            f"descend {drop:.2f} m",
+            f"{t.landing:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need to "
+            f"descend {_num(drop)} m",
         )
 
 

@@ -36,6 +36,9 @@ from gcs.mission import (
 from gcs.mission_schema import Context, Section, Vec3, compose_yaml, describe, join
 from gcs.planner.kinematics import MODELS
 
+MAX_SPEED = 100.0  # m/s: beyond any multirotor (and keeps the kinematics in range)
+MAX_ACCEL = 100.0  # m/s^2
+
 TOP_KEYS = (
     "type",
     "name",
@@ -114,8 +117,8 @@ def _limits(sec: Section) -> Limits:
     d = Limits()
     out = Limits(
         model=sec.choice("model", MODELS, d.model),
-        v_max=sec.number("v_max", d.v_max, positive=True),
-        a_max=sec.number("a_max", d.a_max, positive=True),
+        v_max=sec.number("v_max", d.v_max, positive=True, maximum=MAX_SPEED),
+        a_max=sec.number("a_max", d.a_max, positive=True, maximum=MAX_ACCEL),
         safety=sec.number("safety", d.safety, positive=True),
         endurance=sec.number("endurance", d.endurance, positive=True),
     )

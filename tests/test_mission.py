@@ -576,6 +576,20 @@ def test_an_exponent_without_a_dot_is_a_number() -> None:
     assert "limits.a_max must be a number, got the text '2e0'" in str(refuse(text))
 
 
+def test_speed_and_acceleration_have_a_ceiling() -> None:
+    text = NAV + "limits: {v_max: 1e300}\n"
+    err = refuse(text)
+    assert_names(err, "limits.v_max", line_of(text, "1e300"))
+    assert "must be at most 100" in str(err)
+    assert_names(refuse(NAV + "limits: {a_max: 1000.0}\n"), "limits.a_max")
+
+
+def test_huge_coordinates_make_a_short_sentence() -> None:
+    err = refuse(NAV.replace("[0.9, 0.9, 0.0]", "[0.9, 0.9, 1.0e+300]"))
+    assert_names(err, "fleet[0].start")
+    assert "(0.90, 0.90, 1e+300)" in str(err) and len(str(err)) < 200
+
+
 # -- YAML that is not a mission: one sentence, never a traceback ---------------------------------
 
 
