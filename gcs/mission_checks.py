@@ -30,6 +30,7 @@ from gcs.planner.assignment import SA_OPTIONS
 from gcs.planner.formations import footprint, formation_info, reference_points
 from gcs.planner.kinematics import Kinematics
 from gcs.planner.paths import arc_peak_speed
+from gcs.planner.sa import SAParams
 
 
 def reach(kin: Kinematics, seconds: float) -> float:
@@ -203,6 +204,13 @@ def _solver(c: _Checker) -> None:
                     f"solver.options.{key}",
                     f"is not an option of {s.name} (options: {', '.join(SA_OPTIONS)})",
                 )
+        try:
+            SAParams(**s.options)
+        except ValueError as exc:  # "<option> must be ...": point at that option
+            name, _, problem = str(exc).partition(" ")
+            if name in s.options:
+                raise c.fail(f"solver.options.{name}", problem) from None
+            raise c.fail("solver.options", str(exc)) from None
     elif s.options:
         key = next(iter(s.options))
         raise c.fail(f"solver.options.{key}", f"is given, but solver {s.name} takes no options")

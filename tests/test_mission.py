@@ -244,7 +244,9 @@ def test_unknown_solver_option() -> None:
 
 def test_options_for_a_solver_without_options() -> None:
     text = NAV + "solver: {name: bottleneck, options: {iters: 5}}\n"
-    assert "takes no options" in str(refuse(text))
+    err = refuse(text)
+    assert_names(err, "solver.options.iters", line_of(text, "iters"))
+    assert "takes no options" in str(err)
 
 
 def test_unknown_on_removal() -> None:
@@ -635,5 +637,24 @@ def test_binary_and_directory_files(tmp_path: Path) -> None:
         load_mission(blob)
     with pytest.raises(MissionError, match="cannot be read"):
         load_mission(tmp_path)
+
+
+# -- solver options, spacing, and work a file may ask for ----------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("options", "field", "problem"),
+    [
+        ("{iters: 0}", "solver.options.iters", "must be a positive integer, got 0"),
+        ("{iters: 2.5}", "solver.options.iters", "must be a positive integer, got 2.5"),
+        ("{cooling: fast}", "solver.options.cooling", "must be in (0, 1), got 'fast'"),
+        ("{t0: 5, tf: 10}", "solver.options.tf", "must be below t0"),
+    ],
+)
+def test_solver_option_values(options: str, field: str, problem: str) -> None:
+    text = NAV + f"solver: {{name: fca-sa, options: {options}}}\n"
+    err = refuse(text)
+    assert_names(err, field, line_of(text, "options"))
+    assert problem in str(err)
 
 
