@@ -74,6 +74,16 @@ class _Checker:
         if not info.accepts(n):
             raise self.fail(path, f"{kind} cannot take {what} {n} UAV(s) (allowed: {info.allowed})")
 
+    def spacing(self, path: str, f: FormationSpec, n: int) -> None:
+        """Neighbouring slots closer than the safety distance could never be held apart."""
+        safety = self.spec.limits.safety
+        if n > 1 and f.spacing < safety:
+            raise self.fail(
+                path,
+                f"{f.spacing:g} m puts neighbouring UAVs of the {f.kind} closer than the safety "
+                f"distance {safety:g} m (limits.safety)",
+            )
+
     def altitude(self, path: str, z: float) -> None:
         a = self.arena
         if not (a.zmin + 0.05 < z <= a.zmax):
@@ -146,6 +156,7 @@ def validate(spec: MissionSpec, ctx: Context) -> MissionSpec:
     _solver(c)
     n = spec.n
     c.count("formation.kind", spec.formation.kind, n, "the fleet's")
+    c.spacing("formation.spacing", spec.formation, n)
     c.altitude("formation.altitude", spec.formation.altitude)
     starts = spec.starts[:n]
     centroid = (float(starts[:, 0].mean()), float(starts[:, 1].mean()))
@@ -274,6 +285,7 @@ def _switch(c: _Checker, task: FormationSwitch, f: FormationSpec) -> FormationSw
     for k, st in enumerate(task.sequence):
         path = f"formation_switch.sequence[{k}]"
         c.count(f"{path}.kind", st.formation.kind, n, "the fleet's")
+        c.spacing(f"{path}.spacing", st.formation, n)
         c.altitude(f"{path}.altitude", st.formation.altitude)
         g = c.resolve(path, st.formation, n, prev.center)  # type: ignore[arg-type]
         out.append(SwitchStep(g, st.hold))
@@ -292,6 +304,7 @@ def _remove(c: _Checker, task: RemoveUav, f: FormationSpec) -> RemoveUav:
     g = task.formation or replace(f, center=None)
     path = "remove_uav.formation" if task.formation else "formation.kind"
     c.count(f"{path}.kind" if task.formation else path, g.kind, spec.n - 1, "the remaining")
+    c.spacing("remove_uav.formation.spacing", g, spec.n - 1)
     g = c.resolve("remove_uav.formation", g, spec.n - 1, f.center)  # type: ignore[arg-type]
     return replace(task, formation=g)
 
@@ -316,6 +329,7 @@ def _add(c: _Checker, task: AddUav, f: FormationSpec) -> AddUav:
     g = task.formation or replace(f, center=None)
     path = "add_uav.formation.kind" if task.formation else "formation.kind"
     c.count(path, g.kind, spec.n + 1, "the grown swarm's")
+    c.spacing("add_uav.formation.spacing", g, spec.n + 1)
     g = c.resolve("add_uav.formation", g, spec.n + 1, f.center)  # type: ignore[arg-type]
     climb = g.altitude - task.start[2]
     if spec.on_ground(task.start[2]) and c.kin.duration(climb) > spec.timing.takeoff + 1e-9:
@@ -362,6 +376,7 @@ def _split_merge(c: _Checker, task: SplitMerge, f: FormationSpec) -> SplitMerge:
     for k, g in enumerate(task.groups):
         path = f"split_merge.groups[{k}]"
         c.count(f"{path}.kind", g.formation.kind, g.n, "its group's")
+        c.spacing(f"{path}.spacing", g.formation, g.n)
         c.altitude(f"{path}.altitude", g.formation.altitude)
         c.fit(f"{path}.point", g.formation, g.n, g.formation.center)  # type: ignore[arg-type]
         gf = g.formation
@@ -377,6 +392,7 @@ def _split_merge(c: _Checker, task: SplitMerge, f: FormationSpec) -> SplitMerge:
     m = task.merged
     path = "split_merge.merged"
     c.count(f"{path}.kind", m.kind, spec.n, "the fleet's")
+    c.spacing(f"{path}.spacing", m, spec.n)
     merged = c.resolve(path, m, spec.n, f.center)  # type: ignore[arg-type]
     return replace(task, groups=(groups[0], groups[1]), merged=merged)
 

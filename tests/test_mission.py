@@ -658,3 +658,14 @@ def test_solver_option_values(options: str, field: str, problem: str) -> None:
     assert problem in str(err)
 
 
+def test_spacing_below_the_safety_distance() -> None:
+    text = NAV.replace("spacing: 1.0", "spacing: 0.2")
+    err = refuse(text)
+    assert_names(err, "formation.spacing", line_of(text, "spacing: 0.2"))
+    assert "closer than the safety distance 0.3 m" in str(err)
+    text = SPLIT.replace(
+        "{kind: pentagon, n: 5, spacing: 0.6", "{kind: pentagon, n: 5, spacing: 0.25"
+    )
+    assert_names(refuse(text), "split_merge.groups[1].spacing")
+
+
