@@ -29,8 +29,10 @@ from gcs.mission_schema import Context, MissionError
 from gcs.planner.assignment import SA_OPTIONS
 from gcs.planner.formations import footprint, formation_info, reference_points
 from gcs.planner.kinematics import Kinematics
-from gcs.planner.paths import arc_peak_speed
+from gcs.planner.paths import arc_peak_speed, cumulative_length
 from gcs.planner.sa import SAParams
+
+MAX_PIECES = 100_000  # straight pieces of one path or rotation (each is a trajectory segment)
 
 
 def reach(kin: Kinematics, seconds: float) -> float:
@@ -342,6 +344,13 @@ def _add(c: _Checker, task: AddUav, f: FormationSpec) -> AddUav:
 
 def _rotation(c: _Checker, task: Rotation, f: FormationSpec) -> None:
     n = c.spec.n
+    degrees = abs(math.degrees(task.angle))
+    if degrees > MAX_PIECES / 2:  # 1-degree steps, up to twice as many for a smooth arc
+        raise c.fail(
+            "rotation.angle",
+            f"{math.degrees(task.angle):g} degrees is more than the {MAX_PIECES // 2} degrees a "
+            f"rotation can turn",
+        )
     c.circle_fit("rotation.point", f, n, task.point)
     d = math.dist(task.point, f.center)  # type: ignore[arg-type]
     c.leg("rotation.point", d, "from the formation's first centre")
@@ -408,7 +417,18 @@ def _trajectory(
         raise c.fail("trajectory.speed", f"{task.speed:g} m/s is over v_max {c.kin.v_max:g} m/s")
     center = task.center or f.center or spec.arena.center
     task = replace(task, center=center)
-    pts = path_points(task, center)
+    pts = path_points(replace(task, laps=1), center)  # every lap covers the same ground
+    lap = float(cumulative_length(pts)[-1])
+    if lap <= 0.0:
+        raise c.fail("trajectory.waypoints", "are all the same point: the path has no length")
+    # the profile's pieces are at most `chord` long and shorter in the ramps (at most twice)
+    if lap * task.laps > MAX_PIECES / 2 * task.chord:
+        field = "trajectory.laps" if lap <= MAX_PIECES / 2 * task.chord else "trajectory.chord"
+        raise c.fail(
+            field,
+            f"{task.laps} lap(s) of {lap:.2f} m in chords of {task.chord:g} m make more than "
+            f"{MAX_PIECES} straight pieces: use longer chords or fewer laps",
+        )
     hx, hy = footprint(f.kind, spec.n, f.spacing, f.yaw)
     a = spec.arena
     lo = pts.min(axis=0)

@@ -669,3 +669,37 @@ def test_spacing_below_the_safety_distance() -> None:
     assert_names(refuse(text), "split_merge.groups[1].spacing")
 
 
+TRAJ = (
+    "type: trajectory\n"
+    + FLEET5
+    + "formation: {kind: pentagon, spacing: 0.6}\n"
+    + "trajectory: {path: waypoints, waypoints: [[1.2, 1.2], [2.3, 1.2]], speed: 0.3}\n"
+)
+
+
+def test_waypoints_at_one_point() -> None:
+    text = TRAJ.replace("[2.3, 1.2]]", "[1.2, 1.2]]")
+    err = refuse(text)
+    assert_names(err, "trajectory.waypoints")
+    assert "no length" in str(err)
+
+
+def test_too_many_path_pieces() -> None:
+    # 2.2 m a lap in 0.05 m chords: 44 pieces a lap (up to 88 in the ramps)
+    laps = refuse(TRAJ.replace("speed: 0.3", "speed: 0.3, laps: 5000"))
+    assert_names(laps, "trajectory.laps")
+    assert "more than 100000 straight pieces" in str(laps)
+    assert_names(
+        refuse(TRAJ.replace("speed: 0.3", "speed: 0.3, chord: 1.0e-6")), "trajectory.chord"
+    )
+    assert parse_mission(TRAJ.replace("speed: 0.3", "speed: 0.3, laps: 1000")).task.laps == 1000
+
+
+def test_rotation_angle_beyond_the_step_budget() -> None:
+    text = (
+        "type: rotation\n"
+        + FLEET5
+        + "formation: {kind: pentagon, center: [1.75, 1.75]}\n"
+        + "rotation: {point: [1.75, 1.75], angle: 1.0e+7, duration: 1.0e+7}\n"
+    )
+    assert_names(refuse(text), "rotation.angle", line_of(text, "angle"))
