@@ -61,3 +61,41 @@ def test_failing_plan_exits_3(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     assert main(["plan", str(short)]) == 3
     out = capsys.readouterr().out
     assert "[FAIL] endurance" in out and "Plan FAILS its checks." in out
+
+
+NAV = (MISSIONS / "navigation_pentagon.yaml").read_text()
+BROKEN = {
+    "unknown-key": (NAV.replace("name: navigation", "colour: red\nname: navigation"), "colour"),
+    "wrong-type": (NAV.replace("v_max: 1.0 ", "v_max: fast"), "limits.v_max"),
+    "nan": (NAV.replace("spacing: 1.0 ", "spacing: .nan"), "formation.spacing"),
+    "duplicate-id": (NAV.replace("id: cf3", "id: cf1"), "fleet[2].id"),
+    "too-close": (NAV.replace("[2.6, 0.9, 0.0]", "[0.95, 0.9, 0.0]"), "fleet[2].start"),
+    "no-fit": (NAV.replace("spacing: 1.0 ", "spacing: 3.0"), "formation.center"),
+    "time-window": (NAV.replace("landing: 5.0 ", "landing: 0.5"), "timing.landing"),
+    "empty": ("", "is empty"),
+    "alias-cycle": ("type: navigation\nfleet: &a [*a]\n", "fleet[0]"),
+    "binary": (b"\x89PNG\r\n\x1a\n\x00\xff", "not a UTF-8 text file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BROKEN))
+def test_broken_files_exit_2_with_one_sentence(
+    case: str, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    content, names = BROKEN[case]
+    path = tmp_path / f"{case}.yaml"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    assert main(["plan", str(path)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert captured.out == "" and err.count("\n") == 0, err
+    assert err.startswith(f"gcs plan: {path}") and err.endswith(".") and names in err, err
+
+
+def test_a_directory_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["plan", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"gcs plan: {tmp_path}: cannot be read (Is a directory)."
