@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.mission import MISSION_TYPES, load_mission
+from gcs.mission import MISSION_TYPES, MissionError, load_mission, parse_mission
 from gcs.planner.formations import KINDS
 from gcs.planner.missions import plan
 
@@ -63,9 +63,14 @@ def test_table6_reproduces_the_paper_scenario() -> None:
     assert d["hold_start"] == pytest.approx(20.0) and d["hold_1"] == pytest.approx(20.0)
 
 
-def test_the_star_fits_the_arena_only_when_spacing_allows() -> None:
-    spec = load_mission(MISSIONS / "split_merge_star.yaml")
-    from gcs.planner.formations import formation_info
-
-    radius = formation_info("star").radius(spec.formation.spacing)
-    assert radius < 1.75  # at 1 m spacing it would be 1.55 m: the file uses 0.6 m
+def test_the_star_file_fits_the_arena_only_at_its_small_spacing() -> None:
+    text = (MISSIONS / "split_merge_star.yaml").read_text()
+    p = plan(parse_mission(text))
+    hold = next(ph for ph in p.phases if ph.name == "hold_start")
+    pos, _ = p.sample((hold.t0 + hold.t1) / 2)
+    # star of spacing 0.6 about (1.75, 1.75): tips at 0.6 (1 / (2 tan 36) + sqrt(3) / 2) = 0.9325 m
+    r = np.hypot(pos[:, 0] - 1.75, pos[:, 1] - 1.75)
+    assert r.max() == pytest.approx(0.6 * 1.5542163640200255, abs=1e-9)
+    # at 1 m the V (half width 1 m) around (0.85, 1.75) would cross x = 0
+    with pytest.raises(MissionError, match=r"split_merge\.groups\[0\]\.point puts the v of 5"):
+        parse_mission(text.replace("spacing: 0.6", "spacing: 1.0"))
