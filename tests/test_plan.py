@@ -394,9 +394,24 @@ def test_sample_is_consistent_with_sample_many_and_phase_at() -> None:
 
 
 def test_same_seed_same_plan() -> None:
-    a, b = nav_plan(), nav_plan()
+    # FCA-SA with one proposal per temperature: its result depends on the random stream
+    from dataclasses import replace
+
+    from gcs.mission import load_mission
+
+    star = load_mission("missions/split_merge_star.yaml")
+
+    def run(seed: int) -> Plan:
+        solver = replace(star.solver, name="fca-sa", seed=seed, options={"iters": 1})
+        return plan(replace(star, solver=solver))
+
+    a, b = run(3), run(3)
     assert np.array_equal(a.trajectory.start, b.trajectory.start)
+    assert np.array_equal(a.trajectory.times, b.trajectory.times)
     assert [x.slots for x in a.assignments] == [x.slots for x in b.assignments]
+    # and the seed is what decides: other seeds give other plans
+    others = {tuple(sorted(run(seed).assignments[0].slots.items())) for seed in range(6)}
+    assert len(others) > 1
 
 
 def test_to_json_is_a_json_document() -> None:
