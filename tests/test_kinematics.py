@@ -33,7 +33,10 @@ def test_duration_is_vectorised_and_continuous() -> None:
     d = np.array([0.0, 0.1, k.ramp_distance, 2.0, 10.0])
     t = k.duration(d)
     assert isinstance(t, np.ndarray) and t.shape == d.shape
-    assert [k.duration(float(x)) for x in d] == pytest.approx(list(t))
+    # ramp distance v^2 / a = 0.75 m; below it 2 sqrt(d / a), above it d / v + v / a
+    expected = [0.0, 2 * math.sqrt(0.1 / 3.0), 1.0, 2 / 1.5 + 0.5, 10 / 1.5 + 0.5]
+    assert list(t) == pytest.approx(expected, rel=1e-12)
+    assert k.duration(0.1) == pytest.approx(expected[1], rel=1e-12)
     # both branches meet at the ramp distance: 2 v / a
     eps = 1e-9
     assert k.duration(k.ramp_distance - eps) == pytest.approx(2 * 1.5 / 3.0, abs=1e-6)
