@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import socket
 import ssl
 from collections import deque
 from collections.abc import Sequence
@@ -107,7 +108,7 @@ class Bus:
         self._max_events = max_events
         self._replies: deque[tuple[str, bytes]] = deque()
         self._snapshot: _Snapshot | None = None
-        self._last_state_t = float("-inf")
+        self._next_state_t = float("-inf")
         self._retained: dict[str, bytes] = {}
         self._status: dict[str, Any] = {"state": "online"}
 
@@ -123,10 +124,17 @@ class Bus:
         status: Sequence[str],
         active: np.ndarray,
     ) -> None:
-        """Offer the swarm's state at tick time t; kept only at ``state_rate``, latest wins."""
-        if t - self._last_state_t < 1.0 / self.cfg.state_rate - 1e-9:
+        """Offer the swarm's state at tick time t; kept only at ``state_rate``, latest wins.
+
+        Samples are taken on a grid of the state period (a sample up to a quarter period early
+        counts), so a caller ticking at that rate with jitter keeps every tick; after a pause
+        the grid restarts from the next sample.
+        """
+        period = 1.0 / self.cfg.state_rate
+        due = self._next_state_t
+        if t < due - 0.25 * period:
             return
-        self._last_state_t = t
+        self._next_state_t = due + period if t < due + period else t + period
         if self._snapshot is not None:
             self.stats.states_dropped += len(self._snapshot.ids)
         self._snapshot = _Snapshot(
@@ -188,6 +196,8 @@ class Bus:
             timeout=5.0,
             tls_context=tls_context,
             tls_insecure=cfg.tls.insecure if cfg.tls else None,
+            # small messages go out at once (Nagle + delayed ACKs held some for 40 ms)
+            socket_options=((socket.IPPROTO_TCP, socket.TCP_NODELAY, 1),),
         )
 
     async def run(self) -> None:

@@ -49,6 +49,7 @@ from gcs.types import Event
 log = logging.getLogger(__name__)
 
 MissionEvent = Callable[["MissionRun", Event], None]
+BATTERY_RESERVE = 0.15  # state of charge that must remain (the health monitor's failsafe level)
 
 
 class MissionRefused(ValueError):
@@ -135,6 +136,7 @@ class MissionRun:
         if not plan.checks.ok:
             failed = "; ".join(f"{c.name}: {c.detail}" for c in plan.checks.failed())
             raise MissionRefused(f"the plan from the live positions fails its checks ({failed})")
+        self._check_batteries(plan)
         self.plan = plan
         header = {
             "mission": self.name,
@@ -152,6 +154,22 @@ class MissionRun:
             self._recorder = Recorder(self.log_path, header, wallclock=True)
         except OSError as exc:
             raise MissionRefused(f"cannot write the flight log {self.log_path}: {exc}") from None
+
+    def _check_batteries(self, plan: Any) -> None:
+        """Refuse when a UAV's battery cannot fly its part of the plan and keep the reserve."""
+        snap = self.fleet.snapshot()
+        endurance = float(self.spec.limits.endurance)
+        for uav in self.spec.ids:
+            if uav not in snap.ids:
+                continue
+            charge = float(snap.battery[snap.ids.index(uav)])
+            times = plan.stage_times.get(uav, {})
+            need = (sum(times.values()) if times else float(plan.makespan)) / endurance
+            if np.isfinite(charge) and charge - need < BATTERY_RESERVE:
+                raise MissionRefused(
+                    f"UAV {uav!r} has {charge:.0%} battery: the mission needs about {need:.0%}"
+                    f" and {BATTERY_RESERVE:.0%} must remain"
+                )
 
     def start(self) -> asyncio.Task[FlightReport | None]:
         if self.plan is None:
@@ -353,6 +371,12 @@ class MissionRun:
                 min_separation=r.min_separation,
                 max_deviation=r.max_deviation,
                 joined=r.joined,
+                loop={
+                    "ticks": r.ticks,
+                    "overruns": r.overruns,
+                    "jitter_p50": r.jitter_p50,
+                    "jitter_p99": r.jitter_p99,
+                },
             )
         if self.error:
             doc["error"] = self.error

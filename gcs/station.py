@@ -81,7 +81,8 @@ class Station:
             listener(e)
 
     def _mission_event(self, run: MissionRun, e: Event) -> None:
-        t0 = run.loop.t0 if run.loop is not None else self.clock.now()
+        loop = run.loop
+        t0 = loop.t0 if loop is not None and loop.started.is_set() else self.clock.now() - e.t
         station_event = Event(t0 + e.t, e.kind, e.uav, e.detail)
         self._record(station_event)
         if self.bus is not None:

@@ -16,7 +16,8 @@ def test_example_config_loads() -> None:
     cfg = load_config(ROOT / "examples" / "gcs.toml")
     assert cfg.name == "arena1"
     assert cfg.fleets[0].uri == "sim://"
-    assert cfg.uav_ids == ("uav1", "uav2", "uav3", "uav4", "uav5")
+    assert cfg.uav_ids == ("cf1", "cf2", "cf3", "cf4", "cf5", "cf6")
+    assert cfg.fleets[0].starts is not None and cfg.fleets[0].starts[1] == (1.75, 0.8, 0.0)
     assert cfg.mqtt is not None and (cfg.mqtt.host, cfg.mqtt.port) == ("127.0.0.1", 1883)
     assert cfg.mission_dir == ROOT / "examples" / ".." / "missions"
     assert cfg.arena.xmax == 3.5
@@ -65,6 +66,22 @@ def test_several_fleets_and_tls() -> None:
             "mqtt.tls.ca_file names a file that does not exist",
         ),
         ({"fleet": [{"uri": "sim://"}], "extra": 1}, "config.extra is not a known key"),
+        (
+            {"fleet": [{"uri": "udp://127.0.0.1:19850", "ids": ["a"], "starts": [[1, 1]]}]},
+            "fleet[0].starts is only for sim:// fleets",
+        ),
+        (
+            {"fleet": [{"uri": "sim://", "ids": ["a", "b"], "starts": [[1, 1]]}]},
+            "fleet[0].starts must list one [x, y] or [x, y, z] per id (2)",
+        ),
+        (
+            {"fleet": [{"uri": "sim://", "ids": ["a"], "starts": [[1, "x"]]}]},
+            "fleet[0].starts[0] must be a number",
+        ),
+        (
+            {"fleet": [{"uri": "sim://", "ids": ["a"], "starts": [[9, 1]]}]},
+            "fleet[0].starts[0] (9, 1, 0) is outside station.arena",
+        ),
     ],
 )
 def test_bad_config_is_one_clear_sentence(doc: dict[str, Any], needle: str) -> None:

@@ -6,6 +6,7 @@ flights take a fraction of a second; commands go straight to ``Station.handle_co
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -199,6 +200,13 @@ async def test_failed_and_crashed_fleets_do_not_stop_the_others(tmp_path: Path) 
         assert sorted(status["connected"]) == sorted([*IDS, "s6"])
         refused = await command(station, "start", document=doc([*IDS[:4], "px4-9"]))
         assert not refused.ok and refused.reason == "UAV 'px4-9' of the mission is not connected"
+        # a 16.3 s mission on vehicles that fly 17 s: feasible, but no battery reserve is left
+        thirsty = await command(station, "start", document=doc(extra="limits: {endurance: 17}"))
+        assert not thirsty.ok
+        assert re.fullmatch(
+            r"UAV 's1' has (100|9\d)% battery: the mission needs about 9\d% and 15% must remain",
+            thirsty.reason,
+        ), thirsty.reason
 
         assert (await command(station, "start", document=doc())).ok
         await events.wait("phase_start", name="hold_start")
