@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gcs.planner.collision import all_conflicts, min_separation
-from gcs.planner.timeline import Check, Phase, PlanChecks
+from gcs.planner.timeline import Check, Phase, PlanChecks, phase_index
 from gcs.planner.trajectory import SwarmTrajectory
 
 MAX_LISTED = 5
@@ -69,11 +69,7 @@ def _phases(phases: Sequence[Phase]) -> Check:
 
 
 def _phase_name(phases: Sequence[Phase], t: float) -> str:
-    name = phases[0].name if phases else "?"
-    for p in phases:
-        if p.t1 > p.t0 and p.t0 <= t:
-            name = p.name
-    return name
+    return phases[phase_index(phases, t)].name if phases else "?"
 
 
 def _separation(traj: SwarmTrajectory, phases: Sequence[Phase], safety: float) -> Check:

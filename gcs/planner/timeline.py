@@ -75,6 +75,16 @@ class Phase:
         }
 
 
+def phase_index(phases: Sequence[Phase], t: float) -> int:
+    """Index of the phase running at t: the last one with a duration that started at or before
+    t (0 before the first)."""
+    idx = 0
+    for i, ph in enumerate(phases):
+        if ph.t1 > ph.t0 and ph.t0 <= t:
+            idx = i
+    return idx
+
+
 @dataclass(frozen=True)
 class Check:
     name: str
@@ -169,12 +179,8 @@ class Plan:
         return self.trajectory.members_at(t)
 
     def phase_index(self, t: float) -> int:
-        """Index of the phase running at t (the last phase that started at or before t)."""
-        idx = 0
-        for i, ph in enumerate(self.phases):
-            if ph.t1 > ph.t0 and ph.t0 <= t:
-                idx = i
-        return idx
+        """Index of the phase running at t (see ``phase_index``)."""
+        return phase_index(self.phases, t)
 
     def phase_at(self, t: float) -> Phase:
         return self.phases[self.phase_index(t)]
@@ -395,9 +401,6 @@ class TimelineBuilder:
             formation=formation,
             assignment=_dict(assignment),
         )
-
-    def set_member(self, i: int, value: bool) -> None:
-        self.member[i] = value
 
     def trajectory(self) -> SwarmTrajectory:
         """The segments laid so far (a one-segment hold if nothing moved)."""
