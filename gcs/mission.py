@@ -90,6 +90,15 @@ class Arena:
         inside = np.all((p >= self.lower - tol) & (p <= self.upper + tol), axis=-1)
         return bool(inside) if inside.ndim == 0 else inside
 
+    def holds_box(self, x: tuple[float, float], y: tuple[float, float], tol: float = 1e-9) -> bool:
+        """Whether the rectangle x[0]..x[1], y[0]..y[1] lies inside the arena's floor plan."""
+        return (
+            x[0] >= self.xmin - tol
+            and x[1] <= self.xmax + tol
+            and y[0] >= self.ymin - tol
+            and y[1] <= self.ymax + tol
+        )
+
     def describe(self) -> str:
         return (
             f"x {self.xmin:g}..{self.xmax:g}, y {self.ymin:g}..{self.ymax:g}, "

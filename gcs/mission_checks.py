@@ -97,12 +97,7 @@ class _Checker:
         hx, hy = footprint(f.kind, n, f.spacing, f.yaw)
         a = self.arena
         cx, cy = center
-        if (
-            cx - hx < a.xmin - 1e-9
-            or cx + hx > a.xmax + 1e-9
-            or cy - hy < a.ymin - 1e-9
-            or (cy + hy > a.ymax + 1e-9)
-        ):
+        if not a.holds_box((cx - hx, cx + hx), (cy - hy, cy + hy)):
             raise self.fail(
                 path,
                 f"puts the {f.kind} of {n} (spacing {f.spacing:g} m, {2 * hx:.2f} x {2 * hy:.2f} m)"
@@ -113,7 +108,7 @@ class _Checker:
         r = formation_info(f.kind).radius(f.spacing, n)
         a = self.arena
         cx, cy = center
-        if cx - r < a.xmin or cx + r > a.xmax or cy - r < a.ymin or cy + r > a.ymax:
+        if not a.holds_box((cx - r, cx + r), (cy - r, cy + r)):
             raise self.fail(
                 path,
                 f"turns the {f.kind} (radius {r:.2f} m) about {_fmt(center)}, where it does not fit"
@@ -433,12 +428,7 @@ def _trajectory(
     a = spec.arena
     lo = pts.min(axis=0)
     hi = pts.max(axis=0)
-    if (
-        lo[0] - hx < a.xmin - 1e-9
-        or hi[0] + hx > a.xmax + 1e-9
-        or lo[1] - hy < a.ymin - 1e-9
-        or (hi[1] + hy > a.ymax + 1e-9)
-    ):
+    if not a.holds_box((lo[0] - hx, hi[0] + hx), (lo[1] - hy, hi[1] + hy)):
         field = {"circle": "trajectory.radius", "figure8": "trajectory.size"}.get(
             task.path, "trajectory.waypoints"
         )
