@@ -39,20 +39,6 @@ from gcs.planner.kinematics import MODELS
 MAX_SPEED = 100.0  # m/s: beyond any multirotor (and keeps the kinematics in range)
 MAX_ACCEL = 100.0  # m/s^2
 
-TOP_KEYS = (
-    "type",
-    "name",
-    "description",
-    "arena",
-    "limits",
-    "fleet",
-    "formation",
-    "timing",
-    "solver",
-    "monitor",
-    "faults",
-)
-
 
 def read_mission(data: str | Mapping[str, Any], source: str) -> tuple[MissionSpec, Context]:
     if isinstance(data, str):
