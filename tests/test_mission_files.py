@@ -10,6 +10,7 @@ import pytest
 from gcs.mission import MISSION_TYPES, MissionError, load_mission, parse_mission
 from gcs.planner.formations import KINDS
 from gcs.planner.missions import plan
+from gcs.planner.timeline import PHASE_KINDS
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 FILES = sorted(MISSIONS.glob("*.yaml"))
@@ -37,6 +38,7 @@ def test_ready_mission_plans_feasibly(path: Path) -> None:
     p = plan(spec)
     assert p.checks.ok, [c.detail for c in p.checks.failed()]
     assert p.phases[0].name == "takeoff" and p.phases[-1].name == "land"
+    assert {ph.kind for ph in p.phases} <= set(PHASE_KINDS)
     totals = [sum(v.values()) for v in p.stage_times.values()]
     assert p.makespan == pytest.approx(max(totals))
     assert p.makespan == pytest.approx(p.t_end)

@@ -33,6 +33,23 @@ def test_json_document(capsys: pytest.CaptureFixture) -> None:
     assert len(doc["uavs"]) == 10
     assert doc["makespan"] == pytest.approx(max(u["total"] for u in doc["uavs"]))
     assert [p["name"] for p in doc["phases"]][:2] == ["takeoff", "form"]
+    # exactly the schema documented in docs/missions.md
+    assert set(doc) == {
+        "mission", "type", "source", "solver", "makespan", "t0", "t_end", "feasible", "phases",
+        "assignments", "checks", "uavs",
+    }  # fmt: skip
+    phase_keys = {"name", "kind", "t0", "t1", "duration", "limit", "formation", "assignment",
+                  "uavs"}  # fmt: skip
+    assert all(set(p) == phase_keys for p in doc["phases"])
+    assert {p["kind"] for p in doc["phases"]} <= {
+        "takeoff", "transition", "hold", "rotation", "path", "land",
+    }  # fmt: skip
+    record_keys = {"phase", "formation", "slots", "solver", "objective", "iterations", "elapsed",
+                   "conflicts"}  # fmt: skip
+    assert all(set(a) == record_keys for a in doc["assignments"])
+    assert set(doc["checks"]) == {"ok", "items"}
+    assert all(set(c) == {"name", "ok", "detail"} for c in doc["checks"]["items"])
+    assert all(set(u) == {"id", "start", "total", "stage_times"} for u in doc["uavs"])
 
 
 def test_refused_file_exits_2_with_one_sentence(
