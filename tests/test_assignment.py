@@ -322,3 +322,12 @@ def test_sa_state_updates_match_recomputation() -> None:
         assert state.makespan == fresh.makespan
         assert state.sumsq == pytest.approx(fresh.sumsq, rel=1e-9)
     assert fresh.conflicts > 0  # the case exercises the conflict bookkeeping
+
+
+@pytest.mark.parametrize("safety", [0.0, 0.25])
+def test_fca_sa_when_the_uavs_already_sit_on_the_slots(safety: float) -> None:
+    # every leg of the optimum is 0: the running sum of squared leg times must not go negative
+    slots = np.array([[1.0, 0.55 + 0.3 * k, 1.0] for k in range(4)])
+    for seed in range(3):
+        r = assign(slots, slots, "fca-sa", safety=safety, seed=seed, init=np.array([1, 0, 2, 3]))
+        assert r.perm.tolist() == [0, 1, 2, 3] and r.makespan == 0.0 and r.objective == 0.0

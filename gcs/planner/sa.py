@@ -174,7 +174,8 @@ class _State:
             self.times[rows] = new
             makespan = float(self.times.max())
             self.times[rows] = old
-        sumsq = self.sumsq - float(np.dot(old, old)) + float(np.dot(new, new))
+        # incremental: rounding can take it a hair below 0 when every leg is (nearly) 0
+        sumsq = max(self.sumsq - float(np.dot(old, old)) + float(np.dot(new, new)), 0.0)
         return makespan, sumsq, new
 
     def involved(self, rows: IntArray) -> int:
