@@ -121,7 +121,7 @@ class Station:
             "mission_state": run.state if run is not None else None,
             "phase": run.phase if run is not None else None,
             "uavs": list(self.links.station_ids()),
-            "connected": [u for u in self.links.station_ids() if self.links.connected(u)],
+            "connected": self.links.connected_ids(),
             "airborne": self.airborne(),
             "fleets": self.links.status(),
             "missions_flown": self.missions_flown,
@@ -234,6 +234,8 @@ class Station:
         self.mission = None
         self.fleet.drain_changes()  # the loop's business while it flew
         self._held.clear()
+        if run.state != "estopped":  # the loop told the UAVs it removed to land
+            self._landing.update(u for u in run.removed if u in self.fleet)
         if self.mode == "mission":
             self.mode = "idle"
         self.idle.set()

@@ -123,11 +123,18 @@ class StationLinks:
 
     def connected(self, uav: str) -> bool:
         """The UAV is on a working link and reports telemetry."""
-        h = self.handle_of(uav)
-        if h is None or h.state not in ("connected", "silent") or uav not in self.fleet:
-            return False
-        snap_present = self.fleet.snapshot().present[self.fleet.index(uav)]
-        return bool(snap_present) and self.fleet.has_telemetry([uav])
+        return uav in self.connected_ids()
+
+    def connected_ids(self) -> list[str]:
+        """Station UAVs on a working link that report telemetry, in station order."""
+        snap = self.fleet.snapshot()
+        live = {
+            u
+            for u, present, stamp in zip(snap.ids, snap.present, snap.stamp, strict=True)
+            if present and np.isfinite(stamp)
+        }
+        working = {u for h in self.handles if h.state in ("connected", "silent") for u in h.ids}
+        return [u for u in self.station_ids() if u in live and u in working]
 
     def status(self) -> list[dict[str, Any]]:
         return [h.status() for h in self.handles]

@@ -210,21 +210,35 @@ async def test_abort_holds_in_place_then_land_lands_everyone(
         reply = await con.command("start", document=mission_doc("hold test", hold=30.0))
         assert reply["ok"], reply
         await con.event("phase_start", name="hold_start", timeout=60.0)
+        # one MAVLink vehicle leaves the swarm: it lands where it is, the others keep their slots
+        rm = await con.command("remove", uav="px4-2")
+        assert rm["ok"] and rm["detail"]["on_removal"] == "hold", rm
+        removal = await con.event("removal", uav="px4-2")
+        assert removal["detail"]["reason"] == "operator" and removal["mission"] == "hold_test"
+        await con.wait_for(
+            lambda m: (
+                m[0] == con.topic("uav/px4-2/state")
+                and m[1]["t"] > removal["t"]
+                and m[1]["pos"][2] < 0.08
+            ),
+            60.0,
+        )
+        rest = [u for u in ALL if u != "px4-2"]
         abort = await con.command("abort")
         assert abort["ok"] and abort["detail"]["action"] == "hold"
         end = await con.event("mission_end")
         assert end["detail"]["state"] == "aborted"
         hold = await con.event("hold")
-        assert sorted(hold["detail"]["uavs"]) == sorted(ALL)
+        assert sorted(hold["detail"]["uavs"]) == sorted(rest)
         aborted = await con.retained("mission", lambda d: d.get("state") == "aborted")
-        assert aborted["phase"] == "hold_start"
+        assert aborted["phase"] == "hold_start" and aborted["removed"] == ["px4-2"]
         # they hold where they are: two state samples 2 s (station time) apart barely differ
         t_hold = hold["t"]
 
         def sample_after(uav: str, t: float) -> dict[str, Any]:
             return next(s for s in con.states(uav) if s["t"] >= t)
 
-        for uav in ALL:
+        for uav in rest:
             await con.wait_for(
                 lambda m, u=uav: m[0] == con.topic(f"uav/{u}/state") and m[1]["t"] >= t_hold + 3.0
             )
@@ -233,13 +247,18 @@ async def test_abort_holds_in_place_then_land_lands_everyone(
             assert np.linalg.norm(np.subtract(a["pos"], b["pos"])) < 0.15, (uav, a, b)
             assert a["active"] is False  # no mission flies them now
         status = await con.retained("status", lambda d: d["missions_flown"] == 1)
-        assert status["mission"] is None and sorted(status["airborne"]) == sorted(ALL)
+        assert status["mission"] is None and sorted(status["airborne"]) == sorted(rest)
 
         land = await con.command("land")
-        assert land["ok"] and sorted(land["detail"]["uavs"]) == sorted(ALL)
+        assert land["ok"] and sorted(land["detail"]["uavs"]) == sorted(rest)
+        t_land = station.clock.now()
         for uav in ALL:
             await con.wait_for(
-                lambda m, u=uav: m[0] == con.topic(f"uav/{u}/state") and m[1]["pos"][2] < 0.08,
+                lambda m, u=uav: (
+                    m[0] == con.topic(f"uav/{u}/state")
+                    and m[1]["t"] > t_land
+                    and m[1]["pos"][2] < 0.08
+                ),
                 timeout=60.0,
             )
         await con.retained("status", lambda d: d.get("airborne") == [], timeout=60.0)
