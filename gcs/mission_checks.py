@@ -27,6 +27,7 @@ from gcs.mission import (
 )
 from gcs.mission_schema import Context, MissionError
 from gcs.planner.assignment import SA_OPTIONS
+from gcs.planner.collision import too_close
 from gcs.planner.formations import footprint, formation_info, reference_points
 from gcs.planner.kinematics import Kinematics
 from gcs.planner.paths import arc_peak_speed, cumulative_length
@@ -195,7 +196,7 @@ def _fleet(c: _Checker) -> None:
         d = np.linalg.norm(starts[:, None, :] - starts[None, :, :], axis=2)
         d[np.tril_indices(len(starts))] = np.inf
         i, j = np.unravel_index(int(np.argmin(d)), d.shape)
-        if d[i, j] < spec.limits.safety:
+        if too_close(d[i, j], spec.limits.safety):
             raise c.fail(
                 f"fleet[{j}].start",
                 f"of {spec.fleet[j].id} is {d[i, j]:.2f} m from {spec.fleet[i].id} (fleet[{i}]), "
@@ -317,7 +318,7 @@ def _add(c: _Checker, task: AddUav, f: FormationSpec) -> AddUav:
     starts = spec.starts[: spec.n]
     d = np.linalg.norm(starts - np.array(task.start), axis=1)
     j = int(np.argmin(d))
-    if d[j] < spec.limits.safety:
+    if too_close(d[j], spec.limits.safety):
         raise c.fail(
             "add_uav.start",
             f"is {d[j]:.2f} m from {spec.fleet[j].id}, closer than the safety distance "
@@ -387,7 +388,7 @@ def _split_merge(c: _Checker, task: SplitMerge, f: FormationSpec) -> SplitMerge:
         pts.append(reference_points(gf.kind, g.n, gf.spacing, gf.center, gf.altitude, gf.yaw))  # type: ignore[arg-type]
         groups.append(g)
     gap = float(np.min(np.linalg.norm(pts[0][:, None, :] - pts[1][None, :, :], axis=2)))
-    if gap < spec.limits.safety:
+    if too_close(gap, spec.limits.safety):
         raise c.fail(
             "split_merge.groups[1].point",
             f"puts the two groups {gap:.2f} m apart, closer than the safety distance "

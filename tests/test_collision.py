@@ -367,3 +367,18 @@ def test_exact_minimum_bounds_sampled_minimum(seed: int, n: int, k: int, ramp: f
         assert h.distance < safety
         assert gap(traj, h.t, h.i, h.j) == pytest.approx(h.distance, abs=1e-9)
         assert gap(traj, h.t_enter, h.i, h.j) <= safety + 1e-9
+
+
+def test_separation_of_exactly_the_safety_distance_is_no_conflict() -> None:
+    # slots 0.3 m apart on a line: 0.85 - 0.55 rounds to 0.29999999999999993
+    hover = [(1.0, 0.55, 1.0), (1.0, 0.85, 1.0)]
+    assert 0.85 - 0.55 < 0.3
+    traj = traj_from([hover, hover], times=[0.0, 2.0])
+    assert all_conflicts(traj, 0.3) == []
+    starts = np.array(hover)
+    assert transition_conflicts(starts, starts, 0.3) == []
+    assert count_transition_conflicts(starts, starts, 0.3) == 0
+    # a micrometre closer is a conflict
+    closer = [(1.0, 0.55, 1.0), (1.0, 0.849999, 1.0)]
+    assert len(all_conflicts(traj_from([closer, closer], times=[0.0, 2.0]), 0.3)) == 1
+    assert count_transition_conflicts(np.array(closer), np.array(closer), 0.3) == 1

@@ -703,3 +703,10 @@ def test_rotation_angle_beyond_the_step_budget() -> None:
         + "rotation: {point: [1.75, 1.75], angle: 1.0e+7, duration: 1.0e+7}\n"
     )
     assert_names(refuse(text), "rotation.angle", line_of(text, "angle"))
+
+
+def test_starts_exactly_one_safety_distance_apart_are_accepted() -> None:
+    # 0.85 - 0.55 = 0.29999999999999993 after rounding: not closer than 0.3 m
+    two = "fleet:\n  - {id: a, start: [0.55, 1.0, 0]}\n  - {id: b, start: [0.85, 1.0, 0]}\n"
+    text = NAV.replace(FLEET5, two).replace("pentagon, spacing: 1.0", "line, spacing: 0.3")
+    assert parse_mission(text).n == 2

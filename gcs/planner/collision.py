@@ -32,6 +32,15 @@ IntArray = NDArray[np.intp]
 # pairs x segments evaluated per numpy batch (bounds the temporary arrays to a few MB)
 _BATCH = 1 << 18
 
+# m: a pair is in conflict when closer than safety - TOLERANCE. Slots exactly one safety distance
+# apart come out a few 1e-17 m short after rounding; they must not count as conflicts.
+TOLERANCE = 1e-9
+
+
+def too_close(d: ArrayLike, safety: float) -> NDArray[np.bool_]:
+    """Separations ``d`` that are a conflict at this safety distance (closer, beyond rounding)."""
+    return np.asarray(d) < safety - TOLERANCE
+
 
 @dataclass(frozen=True)
 class Conflict:
@@ -135,14 +144,14 @@ def transition_conflicts(
     """Pairs (i, j, s_star, d_min), i < j, that come closer than ``safety`` on a synchronised
     straight transition from ``starts`` to ``goals`` (both (n, 3)), in (i, j) order."""
     iu, ju, s, d, limit = _transition(starts, goals, safety)
-    hit = np.flatnonzero(d < limit)
+    hit = np.flatnonzero(too_close(d, limit))
     return [(int(iu[k]), int(ju[k]), float(s[k]), float(d[k])) for k in hit]
 
 
 def count_transition_conflicts(starts: ArrayLike, goals: ArrayLike, safety: float) -> int:
     """Number of pairs closer than ``safety`` on the synchronised transition (for fitness)."""
     _, _, _, d, limit = _transition(starts, goals, safety)
-    return int(np.count_nonzero(d < limit))
+    return int(np.count_nonzero(too_close(d, limit)))
 
 
 def _batches(traj: SwarmTrajectory, n_pairs: int) -> list[tuple[int, int]]:
@@ -188,7 +197,7 @@ def all_conflicts(
         return found
     for k0, k1 in _batches(traj, len(iu)):
         w0, u, s, d, valid = _scan(traj, k0, k1, iu, ju)
-        seg_rel, pair = np.nonzero(valid & (d < bound))
+        seg_rel, pair = np.nonzero(valid & too_close(d, bound))
         if len(pair) == 0:
             continue
         seg = seg_rel + k0

@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.planner.bottleneck import augment_one
-from gcs.planner.collision import closest_approach
+from gcs.planner.collision import closest_approach, too_close
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -144,7 +144,7 @@ class _State:
         self.conflicts = 0
         if self.w0 is not None:
             _, d = closest_approach(self.w0, self.delta[:, None, :] - self.delta[None, :, :])
-            self.hit = d < self.safety
+            self.hit = too_close(d, self.safety)
             np.fill_diagonal(self.hit, False)
             self.degree = self.hit.sum(axis=1)  # conflicts of each UAV
             self.conflicts = int(self.degree.sum()) // 2
@@ -190,7 +190,7 @@ class _State:
         u = moved[:, None, :] - self.delta[None, :, :]
         u[:, rows] = moved[:, None, :] - moved[None, :, :]
         _, d = closest_approach(self.w0[rows], u)
-        hit = d < self.safety
+        hit = too_close(d, self.safety)
         hit[np.arange(rows.size), rows] = False
         now = int(hit.sum()) - int(hit[:, rows].sum()) // 2
         return self.conflicts - involved + now, hit
