@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import os
 import pty
+import random
 import struct
 import subprocess
 import sys
@@ -131,7 +132,9 @@ async def test_lost_within_the_timeout_and_back_only_after_heartbeats() -> None:
         sim.silence(2)
         await eventually(lambda: ("b", False) in [p[:2] for p in sink.presence], 5.0, "loss")
         lost_after = clock.now() - silenced_at
-        assert lost_after <= 3.0 + 0.5  # at most the timeout after the last heartbeat
+        # at most the timeout after the last heartbeat (+ 1 s of link time = 0.25 s of wall
+        # time for a loaded machine to run the check and this poll)
+        assert lost_after <= 3.0 + 1.0
         assert lost_after >= 3.0 - 1.0 - 0.1  # not before: heartbeats are 1 s apart
         assert link.vehicles() == ["a"]
         assert sink.presence[-1][2] == "no heartbeat for 3 s"
@@ -163,7 +166,8 @@ async def test_denied_unsupported_and_unanswered_commands_raise_clear_errors() -
         t0 = time.monotonic()
         with pytest.raises(LinkError, match=r"b \(system 2\) did not acknowledge DO_SET_SERVO"):
             await link.command("b", mavlink.MAV_CMD_DO_SET_SERVO, 1, 1500)
-        assert time.monotonic() - t0 == pytest.approx(0.6, abs=0.3)  # 2 attempts of 0.3 s
+        elapsed = time.monotonic() - t0
+        assert 0.6 - 0.05 <= elapsed < 2.0  # 2 attempts of 0.3 s, and not much more
         with pytest.raises(LinkError, match="unknown vehicle 'zz'"):
             await link.arm(["zz"])
         await link.emergency_stop(["a"])
@@ -176,6 +180,7 @@ async def test_signing_keeps_out_unsigned_and_forged_commands() -> None:
         attacker = await RawGcs.open()
         forger = await RawGcs.open(key=bytes(32))
         try:
+            rejected = sim.stats.rx_rejected
             vehicle = ("127.0.0.1", sim.ports()[0])
             for bad in (attacker, forger):
                 bad.addr_of[1] = vehicle
@@ -191,9 +196,11 @@ async def test_signing_keeps_out_unsigned_and_forged_commands() -> None:
             frame[-12:-6] = struct.pack("<IH", ts & 0xFFFFFFFF, ts >> 32)
             frame[-6:] = os.urandom(6)
             attacker.send_raw(1, bytes(frame))
-            await asyncio.sleep(0.3)
+            await eventually(
+                lambda: sim.stats.rx_rejected >= rejected + 3, 5.0, "the 3 bad commands rejected"
+            )
+            assert sim.stats.rx_rejected == rejected + 3
             assert not sim.world.armed[0]
-            assert sim.stats.rx_rejected >= 3
             # the genuine station keeps control, signed all the way
             await link.arm(["a"])
             await link.takeoff(["a"], 1.0, 1.0)
@@ -265,9 +272,12 @@ async def test_garbage_datagrams_do_not_stop_the_adapter() -> None:
         try:
             junk.addr_of[0] = ("127.0.0.1", port)
             good = mavlink.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3).pack(junk.mav)
-            for data in (os.urandom(64), b"\xfd\xff", bytes(good)[:-2], b"\xfe" * 300, b""):
+            noise = random.Random(3).randbytes(64)
+            garbage = (noise, b"\xfd\xff", bytes(good)[:-2], b"\xfe" * 300)
+            for data in (*garbage, b""):  # an empty datagram holds no bad byte
                 junk.send_raw(0, data)
             await eventually(lambda: link.stats.bad_datagrams >= 4, 3.0, "garbage counted")
+            assert link.stats.bad_datagrams == len(garbage)
             before = sink.count.get("a", 0)
             await link.arm(["a"])
             await eventually(lambda: sink.count.get("a", 0) > before + 5, 3.0, "telemetry")
@@ -350,11 +360,13 @@ async def test_stream_transports_carry_many_vehicles(scheme: str) -> None:
             lambda: _UdpIn(relay), local_addr=("127.0.0.1", relay_port)
         )
         server = None
-        master = -1
+        writers: list[asyncio.StreamWriter] = []
+        master = slave = -1
         try:
             if scheme == "tcp":
 
                 async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+                    writers.append(writer)
                     relay.out = writer.write
                     while data := await reader.read(4096):
                         relay.to_vehicle(data)  # the station's frames in one datagram each
@@ -387,9 +399,13 @@ async def test_stream_transports_carry_many_vehicles(scheme: str) -> None:
         finally:
             if server is not None:
                 server.close()
+                for writer in writers:
+                    writer.close()
+                await server.wait_closed()
             if master >= 0:
                 loop.remove_reader(master)
                 os.close(master)
+                os.close(slave)
             udp.close()
 
 

@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import math
 import os
+import random
 import struct
 import subprocess
 import sys
@@ -301,6 +302,7 @@ async def test_signing_rejects_unsigned_forged_and_replayed_commands() -> None:
         attacker = await RawGcs.open()
         forger = await RawGcs.open(key=bytes(32))
         try:
+            rejected = sim.stats.rx_rejected
             arm = M.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
             for bad in (attacker, forger):
                 bad.addr_of[1] = gcs.addr_of[1]
@@ -315,9 +317,11 @@ async def test_signing_rejects_unsigned_forged_and_replayed_commands() -> None:
             raw[-6:] = os.urandom(6)
             attacker.send_raw(1, bytes(raw))
             attacker.send_raw(1, genuine)  # a replay
-            await asyncio.sleep(0.3)
+            await eventually(
+                lambda: sim.stats.rx_rejected >= rejected + 4, 5.0, "the 4 bad commands rejected"
+            )
+            assert sim.stats.rx_rejected == rejected + 4
             assert not sim.world.armed[0]
-            assert sim.stats.rx_rejected >= 4
             # the genuine station still has control
             assert await gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
             assert sim.world.armed[0]
@@ -333,9 +337,15 @@ async def test_garbage_datagrams_are_counted_and_dropped() -> None:
         good = bytes(
             M.MAVLink_command_long_message(1, 1, 183, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs.mav)
         )
-        for junk in (os.urandom(40), b"\xfd\x09", good[:-3], b"\xfe" * 100, good[:8] + good):
+        noise = random.Random(4).randbytes(40)
+        since = time.monotonic()
+        junks = (noise, b"\xfd\x09", good[:-3], b"\xfe" * 100, good[:8] + good, b"junk" + good)
+        for junk in junks:
             gcs.send_raw(1, junk)
-        await eventually(lambda: sim.stats.bad_datagrams >= 4, 2.0, "garbage counted")
+        # the last one is a frame behind garbage: the garbage is counted, the frame served
+        await gcs.wait(1, "COMMAND_ACK", lambda m: m.command == 183, since=since)
+        await eventually(lambda: sim.stats.bad_datagrams >= len(junks), 5.0, "garbage counted")
+        assert sim.stats.bad_datagrams == len(junks)
         assert await gcs.command(1, M.MAV_CMD_DO_SET_SERVO) == UNSUPPORTED  # still answering
 
 
@@ -354,11 +364,14 @@ async def test_several_vehicles_behind_one_socket() -> None:
 async def test_killed_vehicle_falls_silent_and_others_go_on() -> None:
     async with raw_gcs_with_sim(count=2, speed=4.0) as (gcs, sim):
         sim.kill(1)
-        await asyncio.sleep(0.1)
         since = time.monotonic()
-        await asyncio.sleep(0.6)  # 2.4 s of simulated time
-        assert not gcs.of(1, "HEARTBEAT", since) and not gcs.of(1, "LOCAL_POSITION_NED", since)
-        assert gcs.of(2, "HEARTBEAT", since) and not sim.world.alive[0]
+        await eventually(lambda: len(gcs.of(2, "HEARTBEAT", since)) >= 4, 10.0, "heartbeats of 2")
+        # one socket receives both in order: what 1 sent before its death comes before the 2nd
+        # heartbeat of 2 after the kill (1 Hz simulated); from there on, 2 s of silence from 1
+        beats = [t for t, s, m in gcs.messages if s == 2 and t >= since and m is not None
+                 and m.get_type() == "HEARTBEAT"]  # fmt: skip
+        assert [m.get_type() for t, s, m in gcs.messages if s == 1 and t >= beats[1]] == []
+        assert not sim.world.alive[0] and sim.world.alive[1]
 
 
 def test_fault_syntax() -> None:
