@@ -171,6 +171,14 @@ class MissionRun:
                     f" and {BATTERY_RESERVE:.0%} must remain"
                 )
 
+    def discard(self) -> None:
+        """Forget a prepared mission that will not fly (its empty log is removed)."""
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
+            self.log_path.unlink(missing_ok=True)
+        self.state = "discarded"
+
     def start(self) -> asyncio.Task[FlightReport | None]:
         if self.plan is None:
             raise RuntimeError("prepare() the mission first")

@@ -7,8 +7,7 @@
 ``monitor()`` runs at the bus's state rate on the station clock: it watches the links (stale
 telemetry -> gone), holds airborne UAVs between missions, and publishes per-UAV state, the
 station status (when it changes) and the mission progress (each phase and once a second).
-Commands (``gcs.remote``): start, abort, land, estop, remove, add, status; each is answered at
-once with accepted or refused and the reason. See docs/bus.md.
+Commands (``gcs.remote``) are answered by ``gcs.station_commands``. See docs/bus.md.
 """
 
 from __future__ import annotations
@@ -25,10 +24,11 @@ from gcs.bus import Bus
 from gcs.clock import Clock
 from gcs.config import StationConfig
 from gcs.fleet import STATUSES, status_code
-from gcs.mission_run import MissionRefused, MissionRun
-from gcs.remote import Command, Reply, accepted, refused
+from gcs.mission_run import MissionRun
+from gcs.remote import Command, Reply
+from gcs.station_commands import StationCommands
 from gcs.station_links import StationLinks
-from gcs.station_missions import Refusal, check_against_station, load_requested, log_path
+from gcs.station_missions import log_path
 from gcs.types import Event, VehicleStatus
 
 log = logging.getLogger(__name__)
@@ -57,10 +57,11 @@ class Station:
         self.idle = asyncio.Event()
         self.on_mission_end: Callable[[MissionRun], None] | None = None
         self.listeners: list[Callable[[Event], None]] = []  # every event, station time
-        self._preparing = False
-        self._held: set[str] = set()
-        self._landing: set[str] = set()
-        self._cut: set[str] = set()  # emergency-stopped, until they are on the ground
+        self.commands = StationCommands(self)
+        self.preparing = False
+        self.held: set[str] = set()
+        self.landing: set[str] = set()
+        self.cut: set[str] = set()  # emergency-stopped, until they are on the ground
         self._lost: set[str] = set()
         self._status_doc: dict[str, Any] | None = None
         self._progress_at = float("-inf")
@@ -206,17 +207,17 @@ class Station:
         )
         for u, g in zip(snap.ids, on_ground, strict=True):
             if g:
-                self._held.discard(u)
-                self._landing.discard(u)
-                self._cut.discard(u)
+                self.held.discard(u)
+                self.landing.discard(u)
+                self.cut.discard(u)
         hold = snap.present & np.isin(snap.status, _HOLD_CODES) & ~on_ground
         todo = [
             u
             for u, h in zip(snap.ids, hold, strict=True)
-            if h and u not in self._held and u not in self._landing and u not in self._cut
+            if h and u not in self.held and u not in self.landing and u not in self.cut
         ]
         if todo:
-            self._held.update(todo)
+            self.held.update(todo)
             self.event(Event(self.clock.now(), "hold", detail={"uavs": todo}))
             self._spawn(self.links.stop_airborne(todo))
 
@@ -228,14 +229,16 @@ class Station:
         top = max([float(v) for v in z if np.isfinite(v)], default=1.0)
         return float(min(max(top / 0.4, 2.0), 10.0))
 
-    def _mission_done(self, run: MissionRun) -> None:
+    def _mission_done(self, run: MissionRun, task: asyncio.Task[Any]) -> None:
+        if not task.cancelled() and task.exception() is not None:
+            log.error("mission %s failed: %r", run.name, task.exception())
         self.last_mission = run.progress()
         self.missions_flown += 1
         self.mission = None
         self.fleet.drain_changes()  # the loop's business while it flew
-        self._held.clear()
+        self.held.clear()
         if run.state != "estopped":  # the loop told the UAVs it removed to land
-            self._landing.update(u for u in run.removed if u in self.fleet)
+            self.landing.update(u for u in run.removed if u in self.fleet)
         if self.mode == "mission":
             self.mode = "idle"
         self.idle.set()
@@ -248,148 +251,64 @@ class Station:
         if self.on_mission_end is not None:
             self.on_mission_end(run)
 
-    async def _start(self, cmd: Command) -> Reply:
+    def start_refusal(self) -> str | None:
+        """Why no mission may start now (None: one may)."""
         if self.mode == "stopping":
-            return refused(cmd, "the station is shutting down")
+            return "the station is shutting down"
         if self.mode == "starting":
-            return refused(cmd, "the station is still connecting its fleets")
-        if self.mission is not None or self._preparing:
+            return "the station is still connecting its fleets"
+        if self.mission is not None or self.preparing:
             name = self.mission.name if self.mission is not None else "another"
-            return refused(cmd, f"a mission is already running ({name}); abort or land it first")
-        try:
-            spec, name = load_requested(cmd.args, self.cfg)
-            check_against_station(
-                spec,
-                self.cfg,
-                self.links.station_ids(),
-                self.links.connected,
-                lambda u: u in self._landing,
-            )
-        except Refusal as exc:
-            return refused(cmd, str(exc))
-        run = MissionRun(
+            return f"a mission is already running ({name}); abort or land it first"
+        return None
+
+    def new_run(self, spec: Any, name: str, command_id: str) -> MissionRun:
+        return MissionRun(
             spec,
             name,
             self.fleet,
             self.clock,
             rate=self.cfg.control_rate,
             log_path=log_path(self.cfg.log_dir, name),
-            header={"station": self.cfg.name, "command": cmd.id},
+            header={"station": self.cfg.name, "command": command_id},
             on_event=self._mission_event,
         )
-        self._preparing = True
-        try:
-            await run.prepare()
-        except MissionRefused as exc:
-            return refused(cmd, str(exc))
-        finally:
-            self._preparing = False
-        if self.mode != "idle":  # shut down (or not ready) while planning
-            return refused(cmd, f"the station is {self.mode}")
+
+    def begin(self, run: MissionRun) -> None:
+        """Fly a prepared mission (the station must be idle)."""
         self.mission = run
         self.mode = "mission"
         self.idle.clear()
         task = run.start()
-        task.add_done_callback(lambda _t: self._mission_done(run))
+        task.add_done_callback(lambda t: self._mission_done(run, t))
         self._publish_progress(run)
         self.publish_status()
-        return accepted(
-            cmd,
-            mission=name,
-            makespan=round(float(run.plan.makespan), 3),
-            uavs=list(run.plan.uav_ids),
-            log=str(run.log_path),
-        )
 
-    # -- commands ---------------------------------------------------------------------------
+    def land_others(self, exclude: list[str]) -> list[str]:
+        """Tell every airborne UAV outside ``exclude`` (and not already landing) to land."""
+        others = [u for u in self.airborne() if u not in exclude and u not in self.landing]
+        if others:
+            self.landing.update(others)
+            self.held.difference_update(others)
+            self._spawn(self.links.land(others, self._land_duration(others)))
+        return others
 
-    async def handle_command(self, cmd: Command) -> Reply:
-        log.info("command %s %s (%s)", cmd.cmd, cmd.args or "", cmd.id)
-        handler = {
-            "start": self._start,
-            "abort": self._abort,
-            "land": self._land,
-            "estop": self._estop,
-            "remove": self._remove,
-            "add": self._add,
-            "status": self._status,
-        }[cmd.cmd]
-        return await handler(cmd)
+    async def emergency_stop(self, uavs: list[str]) -> list[str]:
+        """Cut the motors of ``uavs`` (never told to hold afterwards); the ones that failed."""
+        self.cut.update(uavs)
+        self.held.difference_update(uavs)
+        return await self.links.emergency_stop(uavs)
 
-    def _unknown(self, uav: str) -> str | None:
+    def unknown_uav(self, uav: str) -> str | None:
+        """The refusal for an id that is not a station UAV (None when it is one)."""
         ids = self.links.station_ids()
         if uav in ids:
             return None
         return f"unknown UAV {uav!r}; the station has {', '.join(ids) or 'no UAVs'}"
 
-    async def _abort(self, cmd: Command) -> Reply:
-        run = self.mission
-        if run is None or not run.running:
-            return refused(cmd, "no mission is running (airborne UAVs already hold)")
-        run.abort()
-        return accepted(cmd, mission=run.name, action="hold")
-
-    async def _land(self, cmd: Command) -> Reply:
-        run = self.mission
-        in_mission: list[str] = []
-        if run is not None and run.running:
-            run.land("land command")
-            in_mission = list(run.plan.uav_ids)
-        others = [u for u in self.airborne() if u not in in_mission and u not in self._landing]
-        if others:
-            self._landing.update(others)
-            self._held.difference_update(others)
-            self._spawn(self.links.land(others, self._land_duration(others)))
-        self.event(Event(self.clock.now(), "land_all", detail={"reason": "land command"}))
-        return accepted(cmd, mission=run.name if run is not None else None, uavs=others)
-
-    async def _estop(self, cmd: Command) -> Reply:
-        uav = cmd.args.get("uav")
-        run = self.mission
-        if uav is not None:
-            reason = self._unknown(uav)
-            if reason is not None:
-                return refused(cmd, reason)
-            if run is not None and run.running and uav in run.swarm():
-                run.remove(uav, "estop")
-            targets = [uav]
-        else:
-            if run is not None and run.running:
-                run.estop()
-            targets = [u for u in self.fleet.ids if self.fleet.link_of(u) is not None]
-        self._cut.update(targets)
-        self.event(Event(self.clock.now(), "estop", uav, {"uavs": targets}))
-        failed = await self.links.emergency_stop(targets)
-        self._held.difference_update(targets)
-        if failed:
-            return refused(cmd, f"emergency stop failed for {', '.join(failed)}")
-        return accepted(cmd, uavs=targets)
-
-    async def _remove(self, cmd: Command) -> Reply:
-        uav = cmd.args["uav"]
-        reason = self._unknown(uav)
-        if reason is None:
-            run = self.mission
-            reason = "no mission is running" if run is None else run.remove(uav)
-        if reason is not None:
-            return refused(cmd, reason)
-        return accepted(cmd, uav=uav, on_removal=self.mission.spec.monitor.on_removal)  # type: ignore[union-attr]
-
-    async def _add(self, cmd: Command) -> Reply:
-        uav = cmd.args["uav"]
-        reason = self._unknown(uav)
-        if reason is None:
-            run = self.mission
-            reason = "no mission is running" if run is None else run.add(uav)
-        if reason is not None:
-            return refused(cmd, reason)
-        return accepted(cmd, uav=uav)
-
-    async def _status(self, cmd: Command) -> Reply:
-        doc = self.status_doc()
-        run = self.mission
-        doc["progress"] = run.progress() if run is not None else self.last_mission
-        return accepted(cmd, **doc)
+    async def handle_command(self, cmd: Command) -> Reply:
+        """The bus's command handler (gcs.station_commands)."""
+        return await self.commands.handle_command(cmd)
 
     # -- shutdown ---------------------------------------------------------------------------
 
@@ -417,12 +336,12 @@ class Station:
             await asyncio.wait([run.task])
             if not run.task.cancelled() and run.task.exception() is not None:
                 log.error("mission %s ended with %r", run.name, run.task.exception())
-        others = [u for u in self.airborne() if u not in self._landing]
+        others = [u for u in self.airborne() if u not in self.landing]
         if others:
-            self._landing.update(others)
+            self.landing.update(others)
             self.event(Event(self.clock.now(), "land_all", detail={"reason": "shutdown"}))
             await self.links.land(others, self._land_duration(others))
-        if self._landing:
+        if self.landing:
             landed = await self._until(lambda: not self.airborne(), 20.0, force)
             if not landed:
                 log.warning("still airborne at shutdown: %s", ", ".join(self.airborne()))

@@ -176,6 +176,9 @@ class StationLinks:
             await self._drop(link)
             self._fail(h, f"{h.cfg.uri}: no answer within {h.cfg.connect_timeout:g} s")
             return False
+        except asyncio.CancelledError:  # the station stops while this fleet connects
+            await self._drop(link)
+            raise
         except Exception as exc:  # an adapter's failure must not reach the other fleets
             await self._drop(link)
             self._fail(h, f"{h.cfg.uri}: {exc}")
