@@ -22,6 +22,7 @@ from gcs.flight import FlightError, FlightReport, build_links, fly, wait_for_fle
 from gcs.mission import load_mission, parse_mission
 from gcs.recorder import load_log
 from gcs.types import Event, Telemetry
+from tests.support.output import Output
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = sorted((ROOT / "missions").glob("*.yaml"))
@@ -260,18 +261,17 @@ def test_ctrl_c_lands_before_exit(tmp_path: Path) -> None:
         cwd=ROOT,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        if "hold_start" in line:
-            break
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    with Output(proc) as output:
+        output.wait_for("hold_start", 60.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = output.finish(60.0)
     assert proc.returncode == 130
     assert "commanded to land" in err
     log = load_log(tmp_path / "slow.jsonl")
     (land,) = log.events_of("land_all")
     assert land.detail["reason"] == "cancelled"
-    assert not log.complete or log.events_of("land_all")
+    assert log.complete  # the log was closed on the way out, after the land command
+    assert log.events[-1].kind == "land_all"
 
 
 def gcs_fly(*args: str) -> subprocess.CompletedProcess[str]:
