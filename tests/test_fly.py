@@ -56,6 +56,21 @@ faults:
     )
 
 
+def join_mission(name: str, add_at: float) -> Any:
+    """Four UAVs in a square; u5 appears at ``add_at`` and is planned to join after 5 s."""
+    return parse_mission(
+        FLEET5.replace("  - {id: u5, start: [2.5, 1.5]}\n", "").replace("pentagon", "square")
+        + f"""
+type: add_uav
+name: {name}
+add_uav: {{id: u5, start: [2.6, 2.6], after: 5, hold: 8, formation: {{kind: pentagon}}}}
+faults:
+  - {{at: {add_at}, uav: u5, kind: add, pos: [2.6, 2.6, 0.0]}}
+""",
+        source=f"{name}.yaml",
+    )
+
+
 async def run(
     spec: Any, tmp: Path | None = None, seed: int | None = None, **kw: Any
 ) -> FlightReport:
@@ -148,17 +163,7 @@ async def test_killed_uav_is_detected_by_timeout() -> None:
 
 
 async def test_added_uav_joins() -> None:
-    spec = parse_mission(
-        FLEET5.replace("  - {id: u5, start: [2.5, 1.5]}\n", "").replace("pentagon", "square")
-        + """
-type: add_uav
-name: join
-add_uav: {id: u5, start: [2.6, 2.6], after: 5, hold: 8, formation: {kind: pentagon}}
-faults:
-  - {at: 3.0, uav: u5, kind: add, pos: [2.6, 2.6, 0.0]}
-""",
-        source="join.yaml",
-    )
+    spec = join_mission("join", 3.0)
     events: list[Event] = []
     report = await run(spec, on_event=events.append)
     assert_passed(report)
@@ -171,17 +176,7 @@ faults:
 
 async def test_late_uav_climbs_then_joins_by_replan() -> None:
     """It appears after its scheduled join: climbs where it is, then the swarm re-plans."""
-    spec = parse_mission(
-        FLEET5.replace("  - {id: u5, start: [2.5, 1.5]}\n", "").replace("pentagon", "square")
-        + """
-type: add_uav
-name: late
-add_uav: {id: u5, start: [2.6, 2.6], after: 5, hold: 8, formation: {kind: pentagon}}
-faults:
-  - {at: 14.0, uav: u5, kind: add, pos: [2.6, 2.6, 0.0]}
-""",
-        source="late.yaml",
-    )
+    spec = join_mission("late", 14.0)
     report = await run(spec)
     assert_passed(report)
     (joined,) = report.events_of("joined")
