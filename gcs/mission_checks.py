@@ -347,6 +347,16 @@ def _rotation(c: _Checker, task: Rotation, f: FormationSpec) -> None:
             f"{math.degrees(task.angle):g} degrees is more than the {MAX_PIECES // 2} degrees a "
             f"rotation can turn",
         )
+    # the turn is flown as straight chords of at most one degree: every pair's distance dips by
+    # up to a factor cos(0.5 deg) mid-chord, neighbours included
+    closest = f.spacing * math.cos(math.radians(0.5))
+    if n > 1 and too_close(closest, c.spec.limits.safety):
+        raise c.fail(
+            "formation.spacing",
+            f"{f.spacing:g} m is too tight to rotate: the one-degree chords of the turn bring "
+            f"neighbours to {closest:.5f} m, closer than the safety distance "
+            f"{c.spec.limits.safety:g} m (limits.safety)",
+        )
     c.circle_fit("rotation.point", f, n, task.point)
     d = math.dist(task.point, f.center)  # type: ignore[arg-type]
     c.leg("rotation.point", d, "from the formation's first centre")

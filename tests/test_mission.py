@@ -710,3 +710,18 @@ def test_starts_exactly_one_safety_distance_apart_are_accepted() -> None:
     two = "fleet:\n  - {id: a, start: [0.55, 1.0, 0]}\n  - {id: b, start: [0.85, 1.0, 0]}\n"
     text = NAV.replace(FLEET5, two).replace("pentagon, spacing: 1.0", "line, spacing: 0.3")
     assert parse_mission(text).n == 2
+
+
+def test_rotation_at_exactly_the_safety_spacing_is_refused() -> None:
+    # one-degree chords: neighbours 0.3 m apart dip to 0.3 cos(0.5 deg) = 0.29999 m mid-chord
+    text = (
+        "type: rotation\n"
+        + FLEET5
+        + "formation: {kind: pentagon, spacing: 0.3, center: [1.75, 1.75]}\n"
+        + "rotation: {point: [1.75, 1.75], angle: 90, duration: 5}\n"
+    )
+    err = refuse(text)
+    assert_names(err, "formation.spacing", line_of(text, "spacing: 0.3"))
+    assert f"{0.3 * math.cos(math.radians(0.5)):.5f} m" in str(err)
+    accepted = parse_mission(text.replace("spacing: 0.3", "spacing: 0.31"))
+    assert accepted.formation.spacing == 0.31
