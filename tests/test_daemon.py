@@ -2,7 +2,8 @@
 
 Three UAVs on the in-process simulator (``sim://``) and two simulated PX4 vehicles over MAVLink
 on loopback UDP are flown as one swarm, on a clock five times real time (the MAVLink simulator
-runs at the same factor). Everything is observed the way a console would: through the broker.
+runs at the same factor); one test adds two simulated Crazyflies over CRTP (real cflib on UDP).
+Everything is observed the way a console would: through the broker.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import numpy as np
 from gcs.clock import ScaledClock
 from gcs.config import StationConfig, parse_config
 from gcs.recorder import load_log
+from sim.crazyflie import CrazyflieSimServer
+from sim.world import World
 from tests.support.broker import Broker
 from tests.support.mqtt_watch import Console, console
 from tests.support.station import free_udp_port, mavlink_vehicles, running_station
@@ -266,3 +269,53 @@ async def test_abort_holds_in_place_then_land_lands_everyone(
         flight = load_log(aborted["log"])
         assert flight.complete and flight.events[-1].kind == "mission_end"
         assert flight.events[-1].detail["state"] == "aborted"
+
+
+async def test_three_link_kinds_fly_one_swarm(broker: Broker, tmp_path: Path) -> None:
+    """sim://, Crazyflies over CRTP (cflib, udp://) and a PX4 over MAVLink: one mission."""
+    speed = 4.0
+    ids = ["s1", "s2", "cf1", "cf2", "px4-1"]
+    starts = [*SIM_STARTS[:2], SIM_STARTS[2], MAV_STARTS[0], MAV_STARTS[1]]
+    port = free_udp_port()
+    world = World(np.array(starts[2:4]), seed=1)
+    crazyflies = CrazyflieSimServer(world, base_port=0, speed=speed).start()
+    try:
+        cfg = parse_config(
+            {
+                "station": {
+                    "name": "kinds",
+                    "log_dir": str(tmp_path / "logs"),
+                    "control_rate": 20.0,
+                },
+                "fleet": [
+                    {"uri": "sim://", "ids": ids[:2], "starts": starts[:2], "lost_after": 3.0},
+                    {
+                        "uri": f"{crazyflies.uri_range}?cache={tmp_path / 'toc'}",
+                        "ids": ids[2:4],
+                        "lost_after": 3.0,
+                        "connect_timeout": 30.0,
+                    },
+                    {"uri": f"udpin:127.0.0.1:{port}", "ids": ids[4:], "lost_after": 3.0},
+                ],
+                "mqtt": {"url": broker.url, "keepalive": 5},
+            }
+        )
+        doc = mission_doc("three kinds")
+        for old, new in zip(ALL, ids, strict=True):
+            doc = doc.replace(f"id: {old},", f"id: {new},")
+        async with (
+            mavlink_vehicles(port, [MAV_STARTS[1]], speed),
+            console(broker.port, "kinds") as con,
+            running_station(cfg, ScaledClock(speed)),
+        ):
+            status = await con.retained("status", lambda d: len(d.get("connected", [])) == 5)
+            assert [f["state"] for f in status["fleets"]] == ["connected"] * 3
+            reply = await con.command("start", document=doc)
+            assert reply["ok"], reply
+            end = await con.event("mission_end", timeout=90.0)
+            assert end["detail"]["state"] == "done", end
+            for uav in ids:
+                flying = [s for s in con.states(uav) if s["active"]]
+                assert flying and max(s["pos"][2] for s in flying) > 0.9, uav
+    finally:
+        crazyflies.stop()
