@@ -135,13 +135,29 @@ def test_penalties_add_1000_per_violation() -> None:
     assert crossing.perm.tolist() == [0, 1, 2]  # the penalty drives it back
 
 
+def _sampled_min_gaps(starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Closest distance of every pair (i < j) on the synchronised straight move, by sampling
+    the common progress s in [0, 1] (independent of the closed-form closest approach)."""
+    s = np.linspace(0.0, 1.0, 20001)[:, None, None]
+    pos = starts[None] + s * (goals - starts)[None]  # (S, n, 3)
+    iu, ju = np.triu_indices(len(starts), k=1)
+    return np.linalg.norm(pos[:, iu] - pos[:, ju], axis=2).min(axis=0)
+
+
 def test_conflicts_field_counts_pairs_at_the_given_safety() -> None:
-    starts, slots = _instance(8, 2)
+    rng = np.random.default_rng(5)  # a crowded 2 x 2 m box: plans with 3 to 9 close pairs
+    starts = np.c_[rng.uniform(0, 2, (8, 2)), np.zeros(8)]
+    slots = np.c_[rng.uniform(0, 2, (8, 2)), np.full(8, 0.5)]
+    counts = set()
     for solver in ("bottleneck", "hungarian", "lexicographic"):
         for safety in (0.3, 1.0):
             r = assign(starts, slots, solver, safety=safety)
-            assert r.conflicts == count_transition_conflicts(starts, slots[r.perm], safety)
+            gaps = _sampled_min_gaps(starts, slots[r.perm])
+            assert np.all(np.abs(gaps - safety) > 2e-3)  # sampling error is below 1e-3 here
+            assert r.conflicts == int(np.count_nonzero(gaps < safety))
             assert r.objective == pytest.approx(r.makespan + 1000 * r.conflicts)
+            counts.add(r.conflicts)
+    assert len(counts) > 2  # the solvers' plans differ in their close pairs
 
 
 def test_fca_sa_reproducible_and_seed_dependent() -> None:
