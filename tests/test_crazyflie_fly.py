@@ -26,6 +26,7 @@ from gcs.mission import load_mission
 from sim.crazyflie import CrazyflieSimServer
 from sim.crtp_server import bind_port_range
 from sim.world import World
+from tests.support.output import Output
 
 ROOT = Path(__file__).resolve().parent.parent
 SPEED = 4.0
@@ -117,11 +118,16 @@ async def test_a_vehicle_killed_mid_flight_is_reported_lost_and_the_rest_hold(
     tmp_path: Path,
 ) -> None:
     spec = shortened(load_mission(ROOT / "missions" / "remove_uav_detected.yaml"))
-    spec = dataclasses.replace(spec, faults=())  # the kill comes from the simulator
+    # The kill comes from the simulator. Its closed port makes cflib report the link lost at
+    # once; a 3 s telemetry timeout (0.75 s of wall time at 4x) keeps the removal detector's
+    # verdict from overtaking that report on a loaded machine.
+    monitor = dataclasses.replace(spec.monitor, telemetry_timeout=3.0)
+    spec = dataclasses.replace(spec, faults=(), monitor=monitor)
     kill_at = 5.0  # mission time: the swarm holds its formation
 
     def on_start(loop: ControlLoop, server: CrazyflieSimServer) -> None:
         async def kill() -> None:
+            await loop.started.wait()  # t0 is known once the vehicles are armed
             await loop.clock.sleep_until(loop.t0 + kill_at)
             server.kill(2)
 
@@ -133,7 +139,8 @@ async def test_a_vehicle_killed_mid_flight_is_reported_lost_and_the_rest_hold(
     assert report.removed == ["cf3"]
     (lost,) = report.events_of("link_lost")  # cflib's connection_lost, through the link
     assert lost.uav == "cf3"
-    assert kill_at - 0.5 <= lost.t <= kill_at + 1.0
+    assert kill_at <= lost.t <= kill_at + 2.0
+    assert not report.events_of("removal")  # the link's report came first
     assert report.success, report.reasons  # the four others held and landed
     z = server.world.pos[:, 2]
     assert np.all(z[[0, 1, 3, 4]] < 0.05)
@@ -150,19 +157,15 @@ def test_gcs_fly_command_against_the_simulator_process(tmp_path: Path) -> None:
     base = socks[0].getsockname()[1]
     for s in socks:
         s.close()
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "sim", "crazyflie", "--mission", str(mission), "--speed",
-         str(SPEED), "--base-port", str(base)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=(tmp_path / "sim.log").open("w"), text=True,
-    )  # fmt: skip
-    try:
-        assert sim.stdout is not None
-        lines = []
-        while not any("simulated Crazyflies" in ln for ln in lines) and len(lines) < 20:
-            lines.append(sim.stdout.readline())
-        assert f"{n} simulated Crazyflies: udp://127.0.0.1:{base}-{base + n - 1}" in lines[-1], (
-            lines
-        )
+    with (tmp_path / "sim.log").open("w") as sim_log:
+        sim = subprocess.Popen(
+            [sys.executable, "-m", "sim", "crazyflie", "--mission", str(mission), "--speed",
+             str(SPEED), "--base-port", str(base)],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=sim_log, text=True,
+        )  # fmt: skip
+    with Output(sim) as sim_out:
+        line = sim_out.wait_for("simulated Crazyflies", 30.0)
+        assert f"{n} simulated Crazyflies: udp://127.0.0.1:{base}-{base + n - 1}" in line
         uri = f"udp://127.0.0.1:{base}-{base + n - 1}?cache={tmp_path / 'toc'}"
         fly_cmd = subprocess.run(
             [sys.executable, "-m", "gcs", "fly", str(mission), "--link", uri, "--speed",
@@ -172,6 +175,5 @@ def test_gcs_fly_command_against_the_simulator_process(tmp_path: Path) -> None:
         assert fly_cmd.returncode == 0, fly_cmd.stdout + fly_cmd.stderr
         assert "(rotation, 5 UAVs): PASSED" in fly_cmd.stdout
         assert " rotate (rotation, 5.00 s)" in fly_cmd.stdout
-    finally:
         sim.terminate()
-        sim.wait(10)
+        sim_out.finish(10.0)

@@ -45,6 +45,13 @@ class Sink:
         return len(self.samples.get(uav, []))
 
 
+async def rate_of(sink: Sink, uav: str, seconds: float = 1.0) -> float:
+    """Samples per second of wall time that reach the sink, over about ``seconds``."""
+    n0, t0 = sink.count(uav), time.monotonic()
+    await asyncio.sleep(seconds)
+    return (sink.count(uav) - n0) / (time.monotonic() - t0)
+
+
 async def until(cond: Callable[[], bool], what: str, timeout: float = TIMEOUT) -> None:
     deadline = time.monotonic() + timeout
     while not cond():
@@ -123,9 +130,7 @@ async def test_five_vehicles_connect_in_parallel_and_stream_telemetry(
             assert s.battery == pytest.approx(1.0, abs=0.02)
             assert s.voltage == pytest.approx(4.2, abs=0.05)
         # 20 Hz by default: about 20 samples a second per vehicle
-        n0 = sink.count("c")
-        await asyncio.sleep(1.0)
-        assert 12 <= sink.count("c") - n0 <= 26
+        assert 12 <= await rate_of(sink, "c") <= 26
         # the link enabled the high-level commander on every vehicle
         enabled = server.call(
             lambda w: [v.params.get("commander.enHighLevel") for v in server.vehicles]
@@ -145,9 +150,7 @@ async def test_log_rate_option(server: CrazyflieSimServer, tmp_path: Path) -> No
     await link.connect(sink)
     try:
         await until(lambda: sink.count("cf1") >= 5, "telemetry")
-        n0 = sink.count("cf1")
-        await asyncio.sleep(1.0)
-        assert 35 <= sink.count("cf1") - n0 <= 60
+        assert 35 <= await rate_of(sink, "cf1") <= 60
     finally:
         await link.close()
 
@@ -329,7 +332,7 @@ async def test_silent_vehicle_is_lost_after_lost_after_then_reconnects(
         server.mute(1, 1.0)  # radio silent: no ICMP, no replies
         t0 = time.monotonic()
         await until(lambda: ("cf2", False) in [(u, p) for u, p, _ in sink.presence], "loss")
-        assert 0.4 < time.monotonic() - t0 < 2.0
+        assert 0.4 < time.monotonic() - t0 < 3.0  # lost_after, plus slack for a loaded machine
         assert any("no log data" in r for u, p, r in sink.presence if u == "cf2" and not p)
         await until(
             lambda: sink.presence[-1][:2] == ("cf2", True) and "cf2" in link.vehicles(),

@@ -230,7 +230,7 @@ def test_server_applies_scheduled_faults_and_closes_a_killed_port() -> None:
             time.sleep(0.02)
         assert not srv.call(lambda w: bool(w.alive[1]))
         assert np.allclose(srv.positions()[0], [1, 1, 0])
-        time.sleep(0.1)
+        srv.call(lambda w: None)  # the killed port closes on the simulator loop's next turn
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.settimeout(2.0)
             s.connect(("127.0.0.1", srv.ports[1]))
