@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import struct
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -289,6 +291,28 @@ def test_enu_ned_conversions() -> None:
     assert yaw_ned_to_enu(math.pi) == pytest.approx(-math.pi / 2)  # south
     for yaw in (-3.0, -1.0, 0.3, 2.9):
         assert yaw_ned_to_enu(yaw_enu_to_ned(yaw)) == pytest.approx(yaw)
+
+
+_NED_NAMES = re.compile(r"\b(enu_to_ned|ned_to_enu|yaw_enu_to_ned|yaw_ned_to_enu|mavlink_frames)\b")
+# an inline ENU <-> NED flip: (v[1], v[0], -v[2])
+_NED_FLIP = re.compile(r"\[\s*1\s*\]\s*,\s*[\w.]+\[\s*0\s*\]\s*,\s*-\s*[\w.]+\[\s*2\s*\]")
+
+
+def test_enu_ned_conversion_lives_only_in_the_mavlink_code() -> None:
+    """The GCS is ENU everywhere; only the MAVLink adapter (and the simulated MAVLink
+    vehicles, which speak NED) convert, with the functions of gcs.links.mavlink_frames."""
+    root = Path(__file__).resolve().parents[1]
+    frames = (root / "gcs" / "links" / "mavlink_frames.py").read_text()
+    assert _NED_FLIP.search(frames)  # the pattern finds the one real conversion
+    offenders = []
+    for path in sorted([*root.glob("gcs/**/*.py"), *root.glob("sim/**/*.py")]):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith(("gcs/links/mavlink", "sim/mavlink")):
+            continue
+        text = path.read_text()
+        for pattern in (_NED_NAMES, _NED_FLIP):
+            offenders += [f"{rel}: {m.group(0)}" for m in pattern.finditer(text)]
+    assert offenders == []
 
 
 def test_geodetic_origin_round_trip_and_scale() -> None:
