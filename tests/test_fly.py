@@ -187,7 +187,7 @@ async def test_late_uav_climbs_then_joins_by_replan() -> None:
     assert report.max_deviation < spec.monitor.sm
 
 
-async def test_gust_from_the_file_is_corrected() -> None:
+async def test_gust_from_the_file_is_corrected(tmp_path: Path) -> None:
     spec = mission(
         """
 type: navigation
@@ -199,7 +199,7 @@ faults:
   - {at: 5.0, uav: u1, kind: gust, accel: [-4.0, -4.0, 0.0], duration: 0.7}
 """
     )
-    report = await run(spec)
+    report = await run(spec, tmp_path)
     assert_passed(report)
     assert report.deviation_by_uav["u1"] == report.max_deviation
     assert report.max_deviation_at is not None
@@ -207,6 +207,18 @@ faults:
     assert who == "u1" and 5.0 < t_max < 7.0
     assert report.max_deviation > spec.monitor.sm  # pushed out, yet the mission passed
     assert not report.events_of("removal")
+    # the gust blew u1 out of the arena (y < 0 m); Tra-Coll never commanded outside it
+    # (0..3.5 x 0..3.5 x 0..2 m) and brought it back within sm before the landing
+    log = load_log(report.log_path)  # type: ignore[arg-type]
+    a = log.index("u1")
+    assert log.pos[:, a, 1].min() < 0.0
+    cmd = log.cmd[np.all(np.isfinite(log.cmd), axis=-1)]
+    assert len(cmd) > 1000
+    assert np.all(cmd >= (0.0, 0.0, 0.0)) and np.all(cmd <= (3.5, 3.5, 2.0))
+    land = next(p for p in report.phases if p.kind == "land")
+    back = (log.times > 8.0) & (log.times < land.t0)
+    dev = np.linalg.norm(log.pos[back, a] - log.ref[back, a], axis=1)
+    assert back.sum() > 50 and dev.max() < spec.monitor.sm
 
 
 async def test_same_seed_same_log(tmp_path: Path) -> None:
