@@ -247,13 +247,14 @@ async def test_hl_mode_turns_references_into_go_to_waypoints(
         await link.takeoff(ids, 1.0, 1.0)
         await until(lambda: bool(np.all(server.positions()[:, 2] > 0.95)), "take-off")
         hl0 = server.counters()["hl_commands"]
+        t0 = link.clock.now()
         for step in range(40):  # 2 s of mission time at 20 Hz
             dy = min(0.025 * step, 0.5)
             vy = 0.5 if dy < 0.5 else 0.0
             link.send_setpoints(
                 [Setpoint(u, (0.6 * k, dy, 1.0), (0.0, vy, 0.0)) for k, u in enumerate(ids)]
             )
-            await sim_sleep(server, 0.05)
+            await link.clock.sleep_until(t0 + 0.05 * (step + 1))  # drift-free: 2 s in all
         goal = np.array([[0.6 * k, 0.5, 1.0] for k in range(5)])
         await until(lambda: bool(np.allclose(server.positions(), goal, atol=0.1)), "waypoints")
         c = server.counters()
