@@ -188,7 +188,7 @@ async def test_px4_offboard_needs_setpoints_and_falls_back_to_hold() -> None:
                 await asyncio.sleep(0.05)
 
         task = asyncio.create_task(stream())
-        await asyncio.sleep(0.2)
+        await eventually(lambda: math.isfinite(ap.last_sp_t), 5.0, "the setpoints to arrive")
         assert await gcs.command(1, M.MAV_CMD_DO_SET_MODE, 129, 6, 0) == ACCEPTED
         await eventually(
             lambda: abs(sim.world.pos[0, 1] - 2.0) < 0.05 and abs(sim.world.pos[0, 0] + 1.0) < 0.05,
