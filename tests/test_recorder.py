@@ -92,7 +92,9 @@ def test_every_line_is_plain_json(tmp_path: Path) -> None:
 
 def test_truncated_last_line_is_skipped(tmp_path: Path) -> None:
     path = tmp_path / "flight.jsonl"
-    flight(path, close=False)
+    rec = flight(path, close=False)
+    assert rec._f is not None
+    rec._f.close()  # the file as a crash leaves it: no end line
     full = path.read_bytes()
     last_start = full.rstrip(b"\n").rfind(b"\n") + 1
     for cut in (last_start + 1, last_start + 30, len(full) - 2):
