@@ -21,6 +21,7 @@ demo: $(STAMP)
 	$(BIN)/gcs fly missions/navigation_pentagon.yaml --plot --log flights
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)

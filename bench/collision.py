@@ -136,19 +136,22 @@ def paper_table() -> None:
                     elif flagged:
                         paper_false += 1
         print(f"{n:>5} {30:>10} {exact_total:>18} {paper_hits:>12} {paper_false:>19}")
-    print("paper test with a 0.05 s tolerance on the crossing times; close = CPA < "
-          f"{SAFETY} m")
+    print(f"paper test with a 0.05 s tolerance on the crossing times; close = CPA < {SAFETY} m")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="accepted; the run is short anyway")
     parser.parse_args()
-    print(f"collision checks on {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}, numpy {np.__version__}")
-    print("count = count_transition_conflicts (all pairs, one transition); loop = same CPA in a "
-          "Python loop; all 1 seg = all_conflicts on a 1-segment trajectory; first 50 seg = "
-          "first_conflict scanning 50 segments\n")
+    print(
+        f"collision checks on {platform.processor() or platform.machine()}, "
+        f"python {platform.python_version()}, numpy {np.__version__}"
+    )
+    print(
+        "count = count_transition_conflicts (all pairs, one transition); loop = same CPA in a "
+        "Python loop; all 1 seg = all_conflicts on a 1-segment trajectory; first 50 seg = "
+        "first_conflict scanning 50 segments\n"
+    )
     speed_table()
     paper_table()
 

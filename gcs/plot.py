@@ -200,8 +200,11 @@ def _top_view(flight: FlightLog, path: Path) -> None:
             ax.plot(*pos[ok[0], :2], marker="s", ms=6, color=c, mec="black", mew=0.5)
     notes: list[str] = []
     for h_no, hold in enumerate(holds_of(flight), 1):
-        k = int(np.clip(np.searchsorted(flight.times, (hold.t0 + hold.t1) / 2), 0,
-                        len(flight.times) - 1))
+        k = int(
+            np.clip(
+                np.searchsorted(flight.times, (hold.t0 + hold.t1) / 2), 0, len(flight.times) - 1
+            )
+        )
         sel = flight.active[k] & np.all(np.isfinite(flight.ref[k]), axis=1)
         pts = flight.ref[k, sel, :2]
         if len(pts) == 0:
@@ -212,12 +215,26 @@ def _top_view(flight: FlightLog, path: Path) -> None:
             ax.plot(*pts.T, color="black", lw=0.8, alpha=0.6)
         ax.scatter(pts[:, 0], pts[:, 1], s=40, facecolors="none", edgecolors="black", zorder=3)
         c = pts.mean(axis=0)
-        ax.annotate(f"S{h_no}", c, ha="center", va="center", fontsize=9, weight="bold",
-                    bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "grey", "alpha": 0.8})
+        ax.annotate(
+            f"S{h_no}",
+            c,
+            ha="center",
+            va="center",
+            fontsize=9,
+            weight="bold",
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "grey", "alpha": 0.8},
+        )
         notes.append(f"S{h_no}  {hold.name}: {hold.t0:.1f}-{hold.t1:.1f} s, {len(pts)} UAVs")
     if notes:
-        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=8, va="bottom",
-                bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "grey", "alpha": 0.85})
+        ax.text(
+            0.01,
+            0.01,
+            "\n".join(notes),
+            transform=ax.transAxes,
+            fontsize=8,
+            va="bottom",
+            bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "grey", "alpha": 0.85},
+        )
     seen: set[str] = set()
     for ev in flight.events:
         if ev.kind not in EVENT_STYLE or ev.kind == "separation":
@@ -228,10 +245,25 @@ def _top_view(flight: FlightLog, path: Path) -> None:
         colour, marker = EVENT_STYLE[ev.kind]
         label = ev.kind if ev.kind not in seen else None
         seen.add(ev.kind)
-        ax.scatter([p[0]], [p[1]], marker=marker, s=120, color=colour, zorder=4, label=label,
-                   edgecolors="black", linewidths=0.5)
-        ax.annotate(f"{ev.uav} t={ev.t:.1f}s", p[:2], textcoords="offset points",
-                    xytext=(6, 6), fontsize=8, color=colour)
+        ax.scatter(
+            [p[0]],
+            [p[1]],
+            marker=marker,
+            s=120,
+            color=colour,
+            zorder=4,
+            label=label,
+            edgecolors="black",
+            linewidths=0.5,
+        )
+        ax.annotate(
+            f"{ev.uav} t={ev.t:.1f}s",
+            p[:2],
+            textcoords="offset points",
+            xytext=(6, 6),
+            fontsize=8,
+            color=colour,
+        )
     ax.plot([], [], ls="--", color="grey", label="planned")
     ax.plot([], [], ls="-", color="grey", label="flown")
     ax.set_aspect("equal", adjustable="datalim")
@@ -251,9 +283,17 @@ def _mark_timeline(ax: Axes, flight: FlightLog) -> None:
     for k, p in enumerate(_phases(flight.header)):
         if k % 2 == 0:
             ax.axvspan(p["t0"], p["t1"], color="grey", alpha=0.08, lw=0)
-        ax.text((p["t0"] + p["t1"]) / 2, 1.0, str(p.get("name", "")),
-                transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7,
-                color="dimgrey", clip_on=False)
+        ax.text(
+            (p["t0"] + p["t1"]) / 2,
+            1.0,
+            str(p.get("name", "")),
+            transform=ax.get_xaxis_transform(),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+            color="dimgrey",
+            clip_on=False,
+        )
     seen: set[str] = set()
     for ev in flight.events:
         if ev.kind in TIMELINE_SKIP:
@@ -298,16 +338,30 @@ def _separation(flight: FlightLog, path: Path) -> None:
     if np.any(np.isfinite(flown)):
         k = int(np.nanargmin(flown))
         note = f"min {flown[k]:.2f} m at t={flight.times[k]:.1f}s"
-        ax.annotate(note, (flight.times[k], flown[k]), textcoords="offset points",
-                    xytext=(10, -14), fontsize=8, arrowprops={"arrowstyle": "->", "lw": 0.6})
+        ax.annotate(
+            note,
+            (flight.times[k], flown[k]),
+            textcoords="offset points",
+            xytext=(10, -14),
+            fontsize=8,
+            arrowprops={"arrowstyle": "->", "lw": 0.6},
+        )
     else:
-        ax.text(0.5, 0.5, "fewer than two active UAVs: no pairs", transform=ax.transAxes,
-                ha="center")
+        ax.text(
+            0.5, 0.5, "fewer than two active UAVs: no pairs", transform=ax.transAxes, ha="center"
+        )
     seps = [e for e in flight.events if e.kind == "separation"]
     if seps:
         d = [float(e.detail.get("distance", np.nan)) for e in seps]
-        ax.scatter([e.t for e in seps], d, marker="^", color="red", s=25, zorder=3,
-                   label="separation warning")
+        ax.scatter(
+            [e.t for e in seps],
+            d,
+            marker="^",
+            color="red",
+            s=25,
+            zorder=3,
+            label="separation warning",
+        )
     _mark_timeline(ax, flight)
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel("time (s)")

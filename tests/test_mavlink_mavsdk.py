@@ -69,10 +69,12 @@ async def test_mavsdk_arms_takes_off_flies_offboard_and_lands(flavour: str) -> N
             await offboard.set_position_ned(PositionNedYaw(3.0, 1.0, -2.5, 90.0))
             await until(
                 tel.position_velocity_ned,
-                lambda pv: math.dist(
-                    (pv.position.north_m, pv.position.east_m, pv.position.down_m), (3, 1, -2.5)
-                )
-                < 0.1,
+                lambda pv: (
+                    math.dist(
+                        (pv.position.north_m, pv.position.east_m, pv.position.down_m), (3, 1, -2.5)
+                    )
+                    < 0.1
+                ),
                 20.0,
                 "the offboard setpoint",
             )

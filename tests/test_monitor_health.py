@@ -10,8 +10,14 @@ from gcs.monitor.health import HealthMonitor
 IDS = ["a", "b", "c"]
 
 
-def run(hm: HealthMonitor, battery: np.ndarray, present: np.ndarray, active: np.ndarray,
-        ticks: int, t0: float = 0.0) -> list:
+def run(
+    hm: HealthMonitor,
+    battery: np.ndarray,
+    present: np.ndarray,
+    active: np.ndarray,
+    ticks: int,
+    t0: float = 0.0,
+) -> list:
     out = []
     for k in range(ticks):
         out += hm.update(t0 + 0.02 * k, battery, present, active)

@@ -24,8 +24,14 @@ def hovering_world() -> tuple[World, np.ndarray]:
     return world, ref
 
 
-def fly(world: World, ref: np.ndarray, seconds: float, tc: TraColl, det: RemovalDetector,
-        alive_only: bool = True) -> tuple[list, np.ndarray]:
+def fly(
+    world: World,
+    ref: np.ndarray,
+    seconds: float,
+    tc: TraColl,
+    det: RemovalDetector,
+    alive_only: bool = True,
+) -> tuple[list, np.ndarray]:
     """Hold the references for `seconds` at 50 Hz; returns (tick, event) list and deviations."""
     events, devs = [], []
     active = np.ones(len(ref), dtype=bool)

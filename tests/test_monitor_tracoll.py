@@ -144,8 +144,9 @@ def test_pairs_match_brute_force_for_many_uavs() -> None:
     assert tc.pushed.sum() == len({e.uav for e in events} | {e.detail["other"] for e in events})
 
 
-@pytest.mark.parametrize("arena", [Box(), BOUNDS, {"xmin": 0, "xmax": 10, "ymin": 0, "ymax": 8,
-                                                    "zmin": 0, "zmax": 3}])
+@pytest.mark.parametrize(
+    "arena", [Box(), BOUNDS, {"xmin": 0, "xmax": 10, "ymin": 0, "ymax": 8, "zmin": 0, "zmax": 3}]
+)
 def test_commands_stay_in_the_arena_when_the_reference_leaves_it(arena: object) -> None:
     tc = TraColl(sm=0.2, safety=0.3, arena=arena, lookahead=1.0)
     ref = np.array([[12.0, 4.0, 1.0], [5.0, -3.0, 1.0], [5.0, 4.0, 9.0], [9.9, 4.0, 1.0]])

@@ -63,15 +63,22 @@ def synthetic_flight(path: Path) -> Path:
         if t >= removed_at:
             if carried is None:
                 carried = pos[3] + [0.0, 2.0, 0.0]
-                rec.event(Event(t=t, kind="removal", uav="u4",
-                                detail={"reason": "jump", "jump": 2.0, "pos": carried.tolist()}))
+                rec.event(
+                    Event(
+                        t=t,
+                        kind="removal",
+                        uav="u4",
+                        detail={"reason": "jump", "jump": 2.0, "pos": carried.tolist()},
+                    )
+                )
             pos[3] = carried
             active[3] = False
         if 5.0 <= t < 5.5:
             pos[1] = pos[0] + [0.2, 0.0, 0.0]  # a close call
             if abs(t - 5.0) < 1e-9:
-                rec.event(Event(t=t, kind="separation", uav="u1",
-                                detail={"other": "u2", "distance": 0.2}))
+                rec.event(
+                    Event(t=t, kind="separation", uav="u1", detail={"other": "u2", "distance": 0.2})
+                )
         tick_ids = list(ids)
         r, p = ref, pos
         if t >= 11.0:  # u6 joins on the ground next to the swarm
@@ -107,15 +114,17 @@ def test_plot_writes_three_nonempty_pictures(flight_log: Path, tmp_path: Path) -
         assert len(colours) > 50  # lines in several colours, text, antialiasing
 
 
-def test_cli_plot_prints_the_paths(flight_log: Path, tmp_path: Path,
-                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_plot_prints_the_paths(
+    flight_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert main(["plot", str(flight_log), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out.split()
     assert len(out) == 3 and all(Path(p).exists() for p in out)
 
 
-def test_cli_plot_bad_log_is_one_clear_sentence(tmp_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_plot_bad_log_is_one_clear_sentence(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bad = tmp_path / "x.jsonl"
     bad.write_text("not json\n")
     assert main(["plot", str(bad)]) == 2

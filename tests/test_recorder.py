@@ -42,8 +42,13 @@ def flight(path: Path, *, ticks: int = 20, close: bool = True, **kw: object) -> 
                     t=t,
                     kind="joined",
                     uav="u3",
-                    detail={"pos": np.array([2.0, 4.0, 1.0]), "n": np.int64(3), "x": np.nan,
-                            "status": VehicleStatus.FLYING, "ok": np.bool_(True)},
+                    detail={
+                        "pos": np.array([2.0, 4.0, 1.0]),
+                        "n": np.int64(3),
+                        "x": np.nan,
+                        "status": VehicleStatus.FLYING,
+                        "ok": np.bool_(True),
+                    },
                 )
             )
     if close:
@@ -72,8 +77,13 @@ def test_round_trip(tmp_path: Path) -> None:
     assert [(e.kind, e.uav) for e in log.events] == [("phase_start", None), ("joined", "u3")]
     joined = log.events_of("joined")[0]
     assert joined.t == pytest.approx(0.24)
-    assert joined.detail == {"pos": [2.0, 4.0, 1.0], "n": 3, "x": None, "status": "flying",
-                             "ok": True}
+    assert joined.detail == {
+        "pos": [2.0, 4.0, 1.0],
+        "n": 3,
+        "x": None,
+        "status": "flying",
+        "ok": True,
+    }
     assert log.index("u2") == 1
 
 

@@ -179,9 +179,7 @@ def _times(traj: SwarmTrajectory, seg: IntArray, s: FloatArray) -> FloatArray:
     return t_a + _tau_of_s(s, traj.ramp[seg]) * (traj.times[seg + 1] - t_a)
 
 
-def all_conflicts(
-    traj: SwarmTrajectory, safety: float, limit: int | None = None
-) -> list[Conflict]:
+def all_conflicts(traj: SwarmTrajectory, safety: float, limit: int | None = None) -> list[Conflict]:
     """Every (pair, segment) in which two members come closer than ``safety``, exact.
 
     Sorted by segment, then by the time the separation drops below ``safety``, then by (i, j).
