@@ -243,7 +243,7 @@ def make_loop(
     )
 
 
-async def _inject_faults(spec: Any, loop: ControlLoop, fleet: Fleet, clock: Clock) -> None:
+async def apply_faults(spec: Any, loop: ControlLoop, fleet: Fleet, clock: Clock) -> None:
     """Apply the mission's faults at their mission times to the simulator links."""
     from gcs.links.loopback import LoopbackLink
 
@@ -369,7 +369,7 @@ async def _fly(
 ) -> LoopResult:
     async def faults() -> None:
         await loop.started.wait()
-        await _inject_faults(spec, loop, fleet, clock)
+        await apply_faults(spec, loop, fleet, clock)
 
     try:
         async with asyncio.TaskGroup() as tg:

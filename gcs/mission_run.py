@@ -246,11 +246,11 @@ class MissionRun:
 
     async def _faults(self, loop: ControlLoop) -> None:
         """The mission's simulator faults, on the station's sim:// links."""
-        from gcs.flight import _inject_faults
+        from gcs.flight import apply_faults
 
         await loop.started.wait()
         try:
-            await _inject_faults(self.spec, loop, self.fleet, self.clock)
+            await apply_faults(self.spec, loop, self.fleet, self.clock)
         except Exception as exc:
             log.error("mission %s: fault injection failed: %s", self.name, exc)
 
