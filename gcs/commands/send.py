@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import aiomqtt
+
 from gcs.client import add_connection_arguments, connection_from_args, send_command
 from gcs.config import ConfigError
 from gcs.remote import COMMANDS
@@ -52,8 +54,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         mqtt, station = connection_from_args(args)
         reply = asyncio.run(send_command(mqtt, station, build(args), args.timeout))
-    except (ConfigError, OSError) as exc:
+    except ConfigError as exc:
         print(f"gcs send: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, aiomqtt.MqttError) as exc:
+        print(
+            f"gcs send: cannot reach the broker at {mqtt.host}:{mqtt.port}: {exc}", file=sys.stderr
+        )
         return 2
     except TimeoutError:
         print(

@@ -7,6 +7,8 @@ import asyncio
 import json
 import sys
 
+import aiomqtt
+
 from gcs.client import add_connection_arguments, connection_from_args, read_status
 from gcs.config import ConfigError
 
@@ -27,8 +29,11 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"gcs status: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"gcs status: cannot reach the broker: {exc}", file=sys.stderr)
+    except (OSError, aiomqtt.MqttError) as exc:
+        print(
+            f"gcs status: cannot reach the broker at {mqtt.host}:{mqtt.port}: {exc}",
+            file=sys.stderr,
+        )
         return 2
     if args.json:
         print(json.dumps(found))
