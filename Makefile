@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint setup clean
+.PHONY: demo test bench lint setup clean broker
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -20,7 +20,13 @@ demo: $(STAMP)
 	$(BIN)/gcs plan missions/navigation_pentagon.yaml
 	$(BIN)/gcs fly missions/navigation_pentagon.yaml --plot --log flights
 
-test: $(STAMP)
+# The tests run a real MQTT broker: install mosquitto if it is missing (as root, from Debian).
+broker:
+	@command -v mosquitto >/dev/null || [ -x /usr/sbin/mosquitto ] || \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq mosquitto >/dev/null; \
+	  else echo "the tests need mosquitto: sudo apt-get install mosquitto" >&2; exit 1; fi
+
+test: $(STAMP) broker
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 
