@@ -223,6 +223,8 @@ async def test_abort_holds_in_place_then_land_lands_everyone(
                 m[0] == con.topic("uav/px4-2/state")
                 and m[1]["t"] > removal["t"]
                 and m[1]["pos"][2] < 0.08
+                # down, and its autopilot says so (until then the station counts it airborne)
+                and m[1]["status"] in ("landed", "idle", "armed")
             ),
             60.0,
         )
