@@ -17,6 +17,7 @@ from typing import Any
 from urllib.parse import urlsplit
 
 from gcs.links.registry import check_uri
+from gcs.mission import Arena  # the station's geofence has the mission arena's form
 
 
 class ConfigError(ValueError):
@@ -55,23 +56,13 @@ class MqttConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class ArenaBounds:
-    xmin: float = 0.0
-    xmax: float = 3.5
-    ymin: float = 0.0
-    ymax: float = 3.5
-    zmin: float = 0.0
-    zmax: float = 2.0
-
-
-@dataclass(frozen=True, slots=True)
 class StationConfig:
     name: str = "gcs"
     fleets: tuple[FleetConfig, ...] = ()
     mqtt: MqttConfig | None = None
     control_rate: float = 50.0
     safety_distance: float = 0.3
-    arena: ArenaBounds = ArenaBounds()
+    arena: Arena = field(default_factory=Arena)
     log_dir: Path = Path("logs")
     mission_dir: Path = Path("missions")
     speed: str = "realtime"  # clock: realtime, max (simulated), or a factor
@@ -219,11 +210,11 @@ def _mqtt(raw: Any) -> MqttConfig:
     )
 
 
-def _arena(raw: Any) -> ArenaBounds:
+def _arena(raw: Any) -> Arena:
     keys = {"xmin", "xmax", "ymin", "ymax", "zmin", "zmax"}
     table = _take(raw, "station.arena", keys)
     values = {k: _number(v, f"station.arena.{k}") for k, v in table.items()}
-    arena = ArenaBounds(**values)
+    arena = Arena(**values)
     for axis in "xyz":
         if getattr(arena, f"{axis}max") <= getattr(arena, f"{axis}min"):
             raise ConfigError(
@@ -258,7 +249,7 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
                     f"fleet[{i}].ids repeats UAV id {uid!r} (already in fleet[{seen[uid]}])"
                 )
             seen[uid] = i
-    arena = _arena(station["arena"]) if "arena" in station else ArenaBounds()
+    arena = _arena(station["arena"]) if "arena" in station else Arena()
     for i, fleet in enumerate(fleets):
         for k, (x, y, z) in enumerate(fleet.starts or ()):
             if not (
