@@ -33,10 +33,13 @@ from gcs.types import Event, Vec3
 __all__ = [
     "FlightError",
     "FlightReport",
+    "apply_faults",
     "build_links",
+    "checked_plan",
     "connect_links",
     "fly",
     "live_starts",
+    "log_header",
     "make_loop",
     "make_report",
     "plan_summary",
@@ -303,6 +306,38 @@ def live_starts(spec: Any, fleet: Fleet, tol: float = 0.02) -> dict[str, Vec3]:
     return out
 
 
+def checked_plan(spec: Any, live: dict[str, Vec3]) -> Any:
+    """The mission planned from live positions; FlightError if it cannot be or fails a check."""
+    from gcs.planner.missions import plan as make_plan
+
+    try:
+        plan = make_plan(spec, live)
+    except ValueError as exc:
+        raise FlightError(f"cannot plan from the live positions: {exc}") from None
+    if not plan.checks.ok:
+        failed = "; ".join(f"{c.name}: {c.detail}" for c in plan.checks.failed())
+        raise FlightError(f"the plan from the live positions fails its checks ({failed})")
+    return plan
+
+
+def log_header(
+    spec: Any, plan: Any, rate: float, name: str, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The flight log's header: what was flown, with which settings, and the plan."""
+    return {
+        "mission": name,
+        "type": spec.type,
+        "source": spec.source,
+        "seed": spec.solver.seed,
+        "rate": rate,
+        "safety": spec.limits.safety,
+        "sm": spec.monitor.sm,
+        "arena": dataclasses.asdict(spec.arena),
+        **(extra or {}),
+        "plan": plan_summary(plan),
+    }
+
+
 async def run_mission(
     spec: Any,
     fleet: Fleet,
@@ -317,37 +352,16 @@ async def run_mission(
     wait_timeout: float = 10.0,
 ) -> FlightReport:
     """Fly ``spec`` with the (connected) ``fleet``: plan from live positions, run, report."""
-    from gcs.planner.missions import plan as make_plan
-
     spec = with_seed(spec, seed)
     await wait_for_fleet(fleet, spec.ids, clock, wait_timeout)
-    live = live_starts(spec, fleet)
-    try:
-        plan = make_plan(spec, live)
-    except ValueError as exc:
-        raise FlightError(f"cannot plan from the live positions: {exc}") from None
-    if not plan.checks.ok:
-        failed = "; ".join(f"{c.name}: {c.detail}" for c in plan.checks.failed())
-        raise FlightError(f"the plan from the live positions fails its checks ({failed})")
+    plan = checked_plan(spec, live_starts(spec, fleet))
 
     recorder: Recorder | None = None
     log_path: Path | None = None
     if log_dir is not None:
         log_path = Path(log_dir) / f"{Path(spec.source).stem or 'mission'}.jsonl"
-        recorder = Recorder(
-            log_path,
-            {
-                "mission": spec.name or Path(spec.source).stem,
-                "type": spec.type,
-                "source": spec.source,
-                "seed": spec.solver.seed,
-                "rate": rate,
-                "safety": spec.limits.safety,
-                "sm": spec.monitor.sm,
-                "arena": dataclasses.asdict(spec.arena),
-                "plan": plan_summary(plan),
-            },
-        )
+        name = spec.name or Path(spec.source).stem
+        recorder = Recorder(log_path, log_header(spec, plan, rate, name))
     loop = make_loop(spec, plan, fleet, clock, rate=rate, recorder=recorder, on_event=on_event)
     try:
         result = await _fly(spec, loop, fleet, clock, inject_faults, on_start)

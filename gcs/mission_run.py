@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import logging
 from collections.abc import Callable
 from pathlib import Path
@@ -37,10 +36,11 @@ from gcs.fleet import Fleet
 from gcs.flight import (
     FlightError,
     FlightReport,
+    checked_plan,
     live_starts,
+    log_header,
     make_loop,
     make_report,
-    plan_summary,
     wait_for_fleet,
 )
 from gcs.recorder import Recorder
@@ -121,35 +121,16 @@ class MissionRun:
 
     async def prepare(self) -> None:
         """Plan from the live positions and open the log; MissionRefused with the reason."""
-        from gcs.planner.missions import plan as make_plan
-
         spec = self.spec
         try:
             await wait_for_fleet(self.fleet, spec.ids, self.clock, self.wait_timeout)
+            live = live_starts(spec, self.fleet)
+            plan = await asyncio.to_thread(checked_plan, spec, live)
         except FlightError as exc:
             raise MissionRefused(str(exc)) from None
-        live = live_starts(spec, self.fleet)
-        try:
-            plan = await asyncio.to_thread(make_plan, spec, live)
-        except ValueError as exc:
-            raise MissionRefused(f"cannot plan from the live positions: {exc}") from None
-        if not plan.checks.ok:
-            failed = "; ".join(f"{c.name}: {c.detail}" for c in plan.checks.failed())
-            raise MissionRefused(f"the plan from the live positions fails its checks ({failed})")
         self._check_batteries(plan)
         self.plan = plan
-        header = {
-            "mission": self.name,
-            "type": spec.type,
-            "source": spec.source,
-            "seed": spec.solver.seed,
-            "rate": self.rate,
-            "safety": spec.limits.safety,
-            "sm": spec.monitor.sm,
-            "arena": dataclasses.asdict(spec.arena),
-            **self.header,
-            "plan": plan_summary(plan),
-        }
+        header = log_header(spec, plan, self.rate, self.name, self.header)
         try:
             self._recorder = Recorder(self.log_path, header, wallclock=True)
         except OSError as exc:
