@@ -360,6 +360,38 @@ def test_landing_limit_shorter_than_the_descent() -> None:
     assert_names(refuse(text), "timing.landing")
 
 
+SWITCH = (
+    "type: formation_switch\n"
+    + FLEET5
+    + """\
+formation: {kind: pentagon, spacing: 1.0, center: [1.75, 1.75]}
+formation_switch:
+  sequence:
+    - {kind: square, hold: 5}
+"""
+)
+
+
+def test_landing_limit_defaults_to_the_mission_types_jury_value() -> None:
+    # paper 4.1: the navigation's landing "will take 5 seconds"; 4.2: the formation switch
+    # "should descend within 3 seconds"; the other types name none and keep 5 s
+    assert parse_mission(NAV).timing.landing == 5.0
+    assert parse_mission(SWITCH).timing.landing == 3.0
+    assert parse_mission(SWITCH + "timing: {landing: 4.5}\n").timing.landing == 4.5
+
+
+def test_a_descent_the_formation_switchs_3_s_cannot_hold_is_refused() -> None:
+    # 1.8 m at v_max 0.5, a_max 1: 0.5 s ramps and 1.8 / 0.5 + 0.5 = 4.1 s; a navigation's
+    # 5 s take it, a formation switch's 3 s do not
+    slow = "limits: {v_max: 0.5}\n"
+    nav = NAV.replace("center: [1.75, 1.75]", "center: [1.75, 1.75], altitude: 1.8")
+    sw = SWITCH.replace("center: [1.75, 1.75]", "center: [1.75, 1.75], altitude: 1.8")
+    assert parse_mission(nav + slow + "timing: {takeoff: 5, leg: 9}\n").timing.landing == 5.0
+    err = refuse(sw + slow + "timing: {takeoff: 5, leg: 9}\n")
+    assert_names(err, "timing.landing")
+    assert "3 s is shorter than the 4.10 s" in str(err), err
+
+
 def test_start_too_far_from_every_slot() -> None:
     text = NAV + "timing: {leg: 0.5}\n"
     err = refuse(text)

@@ -23,6 +23,7 @@ from gcs.missionfile.schema import (
 from gcs.model.faults import FAULT_KINDS, Fault
 from gcs.model.kinematics import MODELS
 from gcs.model.mission import (
+    LANDING_LIMITS,
     MISSION_TYPES,
     SOLVERS,
     AddUav,
@@ -68,7 +69,7 @@ def read_mission(data: str | Mapping[str, Any], source: str) -> tuple[MissionSpe
     limits = _limits(top.sub("limits"))
     fleet = _fleet(top, arena)
     formation = formation_spec(top.sub("formation", required=True), None, require_kind=True)
-    timing = _timing(top.sub("timing"))
+    timing = _timing(top.sub("timing"), LANDING_LIMITS.get(kind, Timing.landing))
     task = _task(kind, top.sub(kind, required=kind != "remove_uav"), formation, timing, arena)
     solver = _solver(top)
     monitor = _monitor(top.sub("monitor"))
@@ -177,8 +178,9 @@ def formation_spec(
     return spec
 
 
-def _timing(sec: Section) -> Timing:
-    d = Timing()
+def _timing(sec: Section, landing: float) -> Timing:
+    """The ``timing`` section; ``landing``: the mission type's default landing limit."""
+    d = Timing(landing=landing)
     out = Timing(
         takeoff=sec.number("takeoff", d.takeoff, positive=True),
         first_hold=sec.number("first_hold", d.first_hold, minimum=0.0),

@@ -166,7 +166,13 @@ class Timing:
     first_hold: float = 15.0  # hold after the swarm formed
     hold: float = 20.0  # hold at each landmark / after each change
     leg: float = 3.0  # limit of every transition
-    landing: float = 5.0  # limit of the landing
+    landing: float = 5.0  # limit of the landing (default per mission type: LANDING_LIMITS)
+
+
+# The jury's landing limit per mission type where the paper gives one (4.1 navigation: "the
+# landing phase will take 5 seconds"; 4.2 formation switch: "descend within 3 seconds"); the
+# other types name none and keep the navigation's 5 s.
+LANDING_LIMITS: Mapping[str, float] = {"navigation": 5.0, "formation_switch": 3.0}
 
 
 @dataclass(frozen=True)
