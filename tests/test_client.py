@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import aiomqtt
 import pytest
 
 from gcs.cli.main import main
@@ -123,6 +124,41 @@ async def test_send_signs_with_a_secret_file_or_the_environment(
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
+
+
+async def test_status_tells_the_stations_own_from_a_forged_retained_status(
+    broker: Broker, tmp_path: Path
+) -> None:
+    secret = "the-signing-secret-of-cli3"
+    cfg = MqttConfig(host="127.0.0.1", port=broker.port, command_secret=secret, insecure=True)
+    bus = Bus(cfg, "cli3", Handler())
+    task = asyncio.create_task(bus.run())
+    secret_file = tmp_path / "secret"
+    secret_file.write_text(secret + "\n")
+    conn = ("--broker", broker.url, "--station", "cli3", "--timeout", "20")
+    checked = (*conn, "--secret-file", str(secret_file))
+    try:
+        await asyncio.wait_for(bus.connected.wait(), 10)
+        bus.set_status(mode="idle")
+        rc, out, _ = await run_cli("status", *checked)
+        assert rc == 0 and "signed by the station (status verified" in out, out
+        rc, out, _ = await run_cli("status", "--json", *checked)
+        assert rc == 0 and json.loads(out)["signature"] == {"status": "verified"}
+        rc, out, _ = await run_cli("status", *conn)  # no secret: said, not judged
+        assert rc == 0 and "status not verified: give --secret-file" in out, out
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+    rc, out, _ = await run_cli("status", *checked)  # the goodbye is sealed too
+    assert rc == 1 and "offline" in out and "signed by the station" in out, out
+    # anybody who may publish on the topic writes a retained "online" status
+    fake = json.dumps({"state": "online", "mode": "idle", "commands": "signed"})
+    for doc in (fake, json.dumps({**json.loads(fake), "sig": "0" * 64, "signed_at": 1})):
+        async with aiomqtt.Client("127.0.0.1", broker.port) as attacker:
+            await attacker.publish("gcs/cli3/status", doc, qos=1, retain=True)
+        rc, out, _ = await run_cli("status", *checked)
+        assert rc == 1 and "WARNING: status" in out and "may not come from the station" in out
 
 
 async def test_the_broker_password_comes_from_a_file_or_the_environment_never_the_line(

@@ -192,3 +192,42 @@ def test_fuzzed_envelopes_are_refused_without_the_secret(
     with pytest.raises(auth.AuthRefused) as err:
         auth.verify(SECRET, envelope, nonces=auth.NonceCache(), now=NOW)
     assert not err.value.verified
+
+
+# --- sealed retained documents ----------------------------------------------------------------
+
+
+def reference_seal(secret: str, topic: str, doc: dict[str, Any]) -> str:
+    body = {k: v for k, v in doc.items() if k != "sig"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    message = topic.encode() + b"\n" + text.encode("utf-8")
+    return hmac.new(secret.encode("utf-8"), message, hashlib.sha256).hexdigest()
+
+
+def test_a_sealed_status_is_the_documented_hmac_over_topic_and_document() -> None:
+    doc = {"state": "online", "commands": "signed", "uavs": ["cf1", "cf2"], "name": "hé"}
+    sealed = auth.seal(SECRET, "gcs/a/status", doc, at=NOW)
+    assert sealed["signed_at"] == NOW and {k: sealed[k] for k in doc} == doc
+    assert sealed["sig"] == reference_seal(SECRET, "gcs/a/status", sealed)
+    assert SECRET not in json.dumps(sealed)
+    # what a reader gets back from the broker: the JSON text, keys in any order
+    wire = json.loads(json.dumps(dict(reversed(list(sealed.items())))))
+    assert auth.check_seal(SECRET, "gcs/a/status", wire) is None
+    # re-sealing replaces the old seal instead of signing it
+    again = auth.seal(SECRET, "gcs/a/status", sealed, at=NOW + 5)
+    assert again["signed_at"] == NOW + 5 and auth.check_seal(SECRET, "gcs/a/status", again) is None
+
+
+def test_a_forged_altered_or_moved_status_does_not_verify() -> None:
+    sealed = auth.seal(SECRET, "gcs/a/status", {"state": "offline"}, at=NOW)
+    assert auth.check_seal(SECRET, "gcs/a/status", {"state": "online"}) == "not signed"
+    altered = {**sealed, "state": "online"}
+    assert "bad signature" in str(auth.check_seal(SECRET, "gcs/a/status", altered))
+    # the same document on another station's topic (stations sharing a secret)
+    assert "bad signature" in str(auth.check_seal(SECRET, "gcs/b/status", sealed))
+    # the mission topic's seal does not stand for the status
+    assert "bad signature" in str(auth.check_seal(SECRET, "gcs/a/mission", sealed))
+    forged = auth.seal("another-secret-of-16-bytes", "gcs/a/status", {"state": "online"})
+    assert "bad signature" in str(auth.check_seal(SECRET, "gcs/a/status", forged))
+    assert auth.check_seal(SECRET, "gcs/a/status", {**sealed, "sig": "zz"}) is not None
+    assert auth.check_seal(SECRET, "gcs/a/status", ["state"]) == "not a JSON object"

@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    seals: dict[str, str] = found["signature"]
     if args.json:
         print(json.dumps(found))
     elif not found["status"]:
@@ -42,14 +43,27 @@ def run(args: argparse.Namespace) -> int:
     else:
         status, mission = found["status"], found["mission"]
         print(f"station {station!r}: {status.get('state', '?')}")
+        _print_seal("status", seals.get("status"))
         if status.get("insecure"):
             print("  warning: this station takes commands without authentication (insecure)")
-        # the status is not signed: whoever may publish on its topic could have written it
         for key, value in sorted(status.items()):
-            if key != "state":
+            if key not in ("state", "sig"):
                 print(f"  {key}: {value}")
         if mission:
             print("mission:")
+            _print_seal("mission", seals.get("mission"))
             for key, value in sorted(mission.items()):
-                print(f"  {key}: {value}")
+                if key != "sig":
+                    print(f"  {key}: {value}")
+    if any(s not in ("verified", "not checked") for s in seals.values()):
+        return 1  # a document the station did not write: do not report it as the station's
     return 0 if found["status"].get("state") not in (None, "offline") else 1
+
+
+def _print_seal(what: str, seal: str | None) -> None:
+    if seal == "verified":
+        print(f"  signed by the station ({what} verified with the command secret)")
+    elif seal == "not checked":
+        print(f"  {what} not verified: give --secret-file (or --config) to check who wrote it")
+    elif seal is not None:
+        print(f"  WARNING: {what} {seal}: it may not come from the station")

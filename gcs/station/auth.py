@@ -10,12 +10,20 @@ the command string is the command JSON of docs/bus.md (no ``token`` field). The 
 refuses a ``ts`` more than ``WINDOW_MS`` from its wall clock, a nonce it has seen within that
 window, and a bad signature. The secret itself never travels. ``sign`` is used by every sender
 (``gcs send``, the terminal client, consoles), ``verify`` by the station; both are pure.
+
+The station's retained documents (``status``, ``mission``) are sealed with the same secret:
+``seal`` adds ``signed_at`` (ms) and ``sig = HMAC-SHA256(secret, topic + "\\n" + canonical JSON
+of the document without sig)`` (canonical: keys sorted, no spaces). The topic is signed, so a
+document cannot be moved to another station's topic; ``check_seal`` tells a reader whether the
+station wrote it. Sealing proves who wrote a document, not that it is current: a reader sees
+``signed_at`` and judges its age.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 import re
 import secrets
 import time
@@ -164,3 +172,45 @@ def check_secret(secret: str, key: str) -> str:
     if len(secret.encode("utf-8")) < MIN_SECRET_BYTES:
         raise ValueError(f"{key} must be at least {MIN_SECRET_BYTES} bytes long")
     return secret
+
+
+# --- sealed retained documents ----------------------------------------------------------------
+
+
+def _canonical(doc: Mapping[str, Any]) -> bytes:
+    body = {k: v for k, v in doc.items() if k != "sig"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return text.encode("utf-8")
+
+
+def _seal_sig(secret: str | bytes, topic: str, doc: Mapping[str, Any]) -> str:
+    message = topic.encode("utf-8") + b"\n" + _canonical(doc)
+    return hmac.new(_key(secret), message, hashlib.sha256).hexdigest()
+
+
+def seal(
+    secret: str | bytes, topic: str, doc: Mapping[str, Any], at: int | None = None
+) -> dict[str, Any]:
+    """``doc`` with ``signed_at`` (ms since the epoch; now unless given) and its ``sig``."""
+    out = {k: v for k, v in doc.items() if k not in ("sig", "signed_at")}
+    out["signed_at"] = now_ms() if at is None else int(at)
+    out["sig"] = _seal_sig(secret, topic, out)
+    return out
+
+
+def check_seal(secret: str | bytes, topic: str, doc: Any) -> str | None:
+    """None when the station holding ``secret`` wrote ``doc`` for ``topic``; else why not."""
+    if not isinstance(doc, Mapping):
+        return "not a JSON object"
+    sig = doc.get("sig")
+    if sig is None:
+        return "not signed"
+    if not isinstance(sig, str) or not _SIG.fullmatch(sig):
+        return "its sig is not 64 hex digits"
+    try:
+        expected = _seal_sig(secret, topic, doc)
+    except (TypeError, ValueError):  # not JSON-able (NaN), lone surrogates
+        return "its content cannot be checked"
+    if not hmac.compare_digest(expected.encode("ascii"), sig.lower().encode("ascii")):
+        return "bad signature (not written by a station with this secret, or altered)"
+    return None

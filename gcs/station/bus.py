@@ -232,22 +232,29 @@ class Bus:
 
     def publish_progress(self, progress: dict[str, Any]) -> None:
         self._progress_sent = True
-        self._retained[f"{self.prefix}/mission"] = _json(_plain(progress))
+        topic = f"{self.prefix}/mission"
+        self._retained[topic] = self._sealed(topic, _plain(progress))
         self._wake.set()
 
     def set_status(self, **fields: Any) -> None:
         self._status.update(_plain(fields))
-        self._retained[f"{self.prefix}/status"] = _json(self._status)
+        topic = f"{self.prefix}/status"
+        self._retained[topic] = self._sealed(topic, self._status)
         self._wake.set()
+
+    def _sealed(self, topic: str, doc: dict[str, Any]) -> bytes:
+        """A retained document as published: sealed when the station has a command secret, so
+        that readers holding it can tell it from one anybody else wrote (``auth.seal``)."""
+        secret = self.cfg.command_secret
+        return _json(auth.seal(secret, topic, doc) if secret else doc)
 
     # --- the service task -------------------------------------------------------------------
 
     def _client(self) -> aiomqtt.Client:
         cfg = self.cfg
         tls_context = tls_context_of(cfg)
-        will = aiomqtt.Will(
-            f"{self.prefix}/status", _json({"state": "offline"}), qos=1, retain=True
-        )
+        topic = f"{self.prefix}/status"
+        will = aiomqtt.Will(topic, self._sealed(topic, {"state": "offline"}), qos=1, retain=True)
         return aiomqtt.Client(
             cfg.host,
             cfg.port,
@@ -294,8 +301,9 @@ class Bus:
     async def _goodbye(self, client: aiomqtt.Client) -> None:
         try:
             await asyncio.wait_for(self._flush(client), 2.0)
-            doc = dict(self._status, state="offline")
-            await client.publish(f"{self.prefix}/status", _json(doc), qos=1, retain=True, timeout=2)
+            topic = f"{self.prefix}/status"
+            doc = self._sealed(topic, dict(self._status, state="offline"))
+            await client.publish(topic, doc, qos=1, retain=True, timeout=2)
         except (aiomqtt.MqttError, TimeoutError) as exc:
             log.warning("bus could not say goodbye: %s", exc)
 

@@ -127,8 +127,10 @@ MISSION_GRACE = 0.3
 
 
 async def read_status(mqtt: MqttConfig, station: str, timeout: float) -> dict[str, Any]:
-    """The retained status and mission progress of a station (empty dicts if none); returns
-    as soon as both are in, or ``MISSION_GRACE`` s after the status, or after ``timeout``."""
+    """The retained status and mission progress of a station (empty dicts if none), and under
+    ``signature`` whether each was sealed by the station (checked with the command secret);
+    returns as soon as both are in, or ``MISSION_GRACE`` s after the status, or after
+    ``timeout``."""
     prefix = f"gcs/{station}"
     found: dict[str, Any] = {"status": {}, "mission": {}}
     loop = asyncio.get_running_loop()
@@ -153,7 +155,21 @@ async def read_status(mqtt: MqttConfig, station: str, timeout: float) -> dict[st
             found[key] = doc if isinstance(doc, dict) else {}
             if key == "status" and found["status"]:
                 deadline = min(deadline, loop.time() + MISSION_GRACE)
+    found["signature"] = _seals(mqtt.command_secret, prefix, found)
     return found
+
+
+def _seals(secret: str | None, prefix: str, found: dict[str, Any]) -> dict[str, str]:
+    """Per retained document: "verified", "not checked" (no secret) or why it is not."""
+    out: dict[str, str] = {}
+    for key in ("status", "mission"):
+        if not found[key]:
+            continue
+        if secret is None:
+            out[key] = "not checked"
+        else:
+            out[key] = auth.check_seal(secret, f"{prefix}/{key}", found[key]) or "verified"
+    return out
 
 
 async def send_command(
