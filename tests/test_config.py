@@ -160,6 +160,9 @@ def station(**kw: Any) -> dict[str, Any]:
         (mqtt(command_secret_file="/nonexistent/s"), "mqtt.command_secret_file cannot be read"),
         (station(command_secret="short"), "station.command_secret must be at least 16 bytes"),
         (station(insecure="yes"), "station.insecure must be true or false"),
+        (station(keep_logs=-1), "station.keep_logs must be a whole number >= 0"),
+        (station(keep_logs=2.5), "station.keep_logs must be a whole number >= 0"),
+        (station(keep_logs=True), "station.keep_logs must be a whole number >= 0"),
         (
             {**mqtt(insecure=True), "station": {"command_secret": "a" * 16}},
             "station.command_secret and mqtt.insecure both set who may command",

@@ -51,12 +51,18 @@ async def test_without_battery_swaps_the_third_start_is_refused(tmp_path: Path) 
 
 
 async def test_battery_swaps_let_the_station_fly_mission_after_mission(tmp_path: Path) -> None:
-    async with running_station(soak_config(tmp_path / "logs", "5"), SimClock()) as station:
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "notes.txt").write_text("not a flight log: left alone")
+    async with running_station(soak_config(logs, "5", keep_logs=3), SimClock()) as station:
         events = Events(station)
         seen: dict[int, tuple[int, int, int]] = {}
+        flown: list[str] = []
         for k in range(1, 9):
             end = await fly(station, events, k)
             assert end["state"] == "done", (k, end)
+            assert station.last_mission is not None
+            flown.append(station.last_mission["log"])
             # on the ground, disarmed: 5 s later a fresh pack, which the station notices
             after = len(events.seen)
             for uav in SOAK_IDS:
@@ -67,5 +73,11 @@ async def test_battery_swaps_let_the_station_fly_mission_after_mission(tmp_path:
                 seen[k] = resources()
         assert station.missions_flown == 8
         assert len(events.of("battery_swapped")) == 8 * len(SOAK_IDS)
+        # the station keeps its newest three flight logs (missions 6-8), nothing else touched
+        kept = sorted(p.name for p in logs.iterdir())
+        assert len(kept) == 4 and "notes.txt" in kept, kept
+        assert set(flown[-3:]) == {
+            str(logs / k) for k in kept if k != "notes.txt"
+        }
         tasks, fds, threads = (b - a for a, b in zip(seen[3], seen[8], strict=True))
         assert tasks <= 0 and fds <= 0 and threads <= 0, (seen[3], seen[8])

@@ -25,6 +25,9 @@ class ConfigError(ValueError):
     """A configuration problem, phrased as one sentence naming the key."""
 
 
+KEEP_LOGS = 1000  # flight logs a station keeps by default (months of missions, a few GB)
+
+
 @dataclass(frozen=True, slots=True)
 class FleetConfig:
     uri: str
@@ -81,6 +84,7 @@ class StationConfig:
     safety_distance: float = 0.3
     arena: Arena = field(default_factory=Arena)
     log_dir: Path = Path("logs")
+    keep_logs: int = KEEP_LOGS  # newest flight logs kept in log_dir (0: all)
     mission_dir: Path = Path("missions")
     speed: str = "realtime"  # clock: realtime, max (simulated), or a factor
     seed: int = 0
@@ -352,6 +356,7 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
         "safety_distance",
         "arena",
         "log_dir",
+        "keep_logs",
         "mission_dir",
         "speed",
         "seed",
@@ -392,6 +397,12 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
     log_dir = base_dir / _string(station.get("log_dir", "logs"), "station.log_dir")
     if log_dir.exists() and not log_dir.is_dir():
         raise ConfigError(f"station.log_dir names a file, not a directory: {log_dir}")
+    keep_logs = station.get("keep_logs", KEEP_LOGS)
+    if not isinstance(keep_logs, int) or isinstance(keep_logs, bool) or keep_logs < 0:
+        raise ConfigError(
+            f"station.keep_logs must be a whole number >= 0 (0: keep every flight log), "
+            f"got {keep_logs!r}"
+        )
     secret, insecure, mqtt = _command_policy(station, top.get("mqtt"), base_dir)
     return StationConfig(
         name=_topic_level(station.get("name", "gcs"), "station.name"),
@@ -407,6 +418,7 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
         ),
         arena=arena,
         log_dir=log_dir,
+        keep_logs=keep_logs,
         mission_dir=base_dir
         / _string(station.get("mission_dir", "missions"), "station.mission_dir"),
         speed=str(speed),
@@ -416,6 +428,7 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
 
 
 COMMAND_KEYS = ("command_secret", "command_secret_file", "insecure")
+
 
 
 def _command_policy(

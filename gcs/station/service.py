@@ -33,6 +33,7 @@ from gcs.station.bus import Bus
 from gcs.station.commands import StationCommands
 from gcs.station.config import StationConfig
 from gcs.station.fleets import link_specs
+from gcs.station.logs import prune_logs
 from gcs.station.remote import Command, Reply
 from gcs.station.systemd import Notifier
 
@@ -275,6 +276,7 @@ class Station:
         if self.bus is not None:
             self.bus.publish_progress(self.last_mission)
         log.info("mission %s ended: %s", run.name, run.state)
+        prune_logs(self.cfg.log_dir, self.cfg.keep_logs)
         if run.state != "estopped" and self.mode != "stopping":
             self._idle_hold()
         self.publish_status()

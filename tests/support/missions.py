@@ -59,9 +59,11 @@ navigation:
 """
 
 
-def soak_config(log_dir: Path, swap_after: str | None = None) -> StationConfig:
+def soak_config(
+    log_dir: Path, swap_after: str | None = None, keep_logs: int | None = None
+) -> StationConfig:
     """A station without bus or console over the soak fleet (``swap_after``: the sim's option;
-    None: its default)."""
+    None: its default; ``keep_logs``: the station's, None: its default)."""
     uri = f"sim://?endurance={SOAK_ENDURANCE:g}"
     if swap_after is not None:
         uri += f"&swap_after={swap_after}"
@@ -69,6 +71,8 @@ def soak_config(log_dir: Path, swap_after: str | None = None) -> StationConfig:
         "station": {"name": "soak", "log_dir": str(log_dir)},
         "fleet": [{"uri": uri, "ids": SOAK_IDS, "starts": SOAK_STARTS}],
     }
+    if keep_logs is not None:
+        doc["station"]["keep_logs"] = keep_logs
     return parse_config(doc)
 
 
