@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 
+from gcs.links.crazyflie.radio import parse_budget
 from sim.crtp_faults import Fault, from_mission, parse_fault
 from sim.crtp_server import CrazyflieSimServer
 from sim.world import VehicleParams, World
@@ -73,6 +74,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="what a killed vehicle's port does: close it (ICMP), or stay silent",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument(
+        "--radio-budget",
+        default="0",
+        metavar="PACKETS|RATE",
+        help="put the vehicles on simulated Crazyradios of this many packets/s, or of a data "
+        "rate's budget (2M: 1000, 1M: 752, 250K: 303); 0 (default): no shared radio",
+    )
+    parser.add_argument(
+        "--per-radio", type=int, default=None, help="vehicles per simulated radio (default all)"
+    )
 
 
 def build_server(args: argparse.Namespace) -> CrazyflieSimServer:
@@ -103,7 +114,8 @@ def build_server(args: argparse.Namespace) -> CrazyflieSimServer:
     world = World(starts, VehicleParams(), arena=arena, seed=args.seed)
     return CrazyflieSimServer(
         world, args.host, args.base_port, args.speed, rate=args.rate, faults=faults,
-        kill_mode=args.kill_mode,
+        kill_mode=args.kill_mode, radio_budget=parse_budget(args.radio_budget),
+        per_radio=args.per_radio,
     )  # fmt: skip
 
 
@@ -118,6 +130,10 @@ def run(args: argparse.Namespace) -> int:
         f"{server.world.n} simulated Crazyflies: {server.uri_range} (speed {server.speed:g}x)",
         flush=True,
     )
+    for k, radio in enumerate(server.radios):
+        first, last = server.ports[radio.vehicles[0]], server.ports[radio.vehicles[-1]]
+        print(f"radio {k}: {radio.budget:g} packets/s, udp://{server.host}:{first}-{last}"
+              f"?radio={k}&budget={radio.budget:g}", flush=True)  # fmt: skip
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(server.serve())
     return 0

@@ -24,11 +24,13 @@ from typing import Any, TypeVar, cast
 import numpy as np
 
 from sim.crtp_faults import Fault
+from sim.crtp_radio import SimRadio, assign
 from sim.crtp_vehicle import SimCrazyflie, VehicleCounters
 from sim.world import World
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
+RCVBUF = 1 << 20  # bytes of receive buffer per vehicle's socket
 
 
 def bind_port_range(host: str, base_port: int, n: int, attempts: int = 64) -> list[socket.socket]:
@@ -40,6 +42,9 @@ def bind_port_range(host: str, base_port: int, n: int, attempts: int = 64) -> li
             for k in range(n):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
+                # a simulator that falls behind for a moment must not lose datagrams in the
+                # kernel: that would pass for radio losses (sim.crtp_radio)
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
                 s.bind((host, first + k))
             return socks
         except OSError:
@@ -98,6 +103,8 @@ class CrazyflieSimServer:
     World stepping rate in real Hz. ``kill_mode`` is what a killed vehicle's port does:
     ``"close"`` (the socket closes, so the client's next packet gets ICMP port unreachable, as
     when a CrazySim instance dies) or ``"silent"`` (nothing answers, as a radio out of range).
+    ``radio_budget`` > 0 puts the vehicles on simulated Crazyradios of that many packets/s
+    (``per_radio`` vehicles each, default all on one; see :mod:`sim.crtp_radio`).
     """
 
     def __init__(
@@ -110,6 +117,8 @@ class CrazyflieSimServer:
         rate: float = 100.0,
         faults: Sequence[Fault] = (),
         kill_mode: str = "close",
+        radio_budget: float = 0.0,
+        per_radio: int | None = None,
     ) -> None:
         if not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"simulation speed must be a positive number, got {speed!r}")
@@ -127,6 +136,8 @@ class CrazyflieSimServer:
         self.rate = float(rate)
         self.kill_mode = kill_mode
         self.vehicles = [SimCrazyflie(world, i) for i in range(world.n)]
+        self.radio_of: list[SimRadio | None] = assign(world.n, radio_budget, per_radio)
+        self.radios = list({id(r): r for r in self.radio_of if r is not None}.values())
         self.ports: list[int] = []
         self._faults = sorted(faults, key=lambda f: f.at)
         self._muted_until = np.full(world.n, -math.inf)
@@ -139,6 +150,7 @@ class CrazyflieSimServer:
         self._error: BaseException | None = None
         self.ticks = 0
         self.overruns = 0
+        self._air0: tuple[float, float] | None = None
 
     # ------------------------------------------------------------ addresses
     @property
@@ -224,19 +236,32 @@ class CrazyflieSimServer:
         i = ep.index
         if not self.world.alive[i] or self._muted_until[i] > self.world.t:
             return
+        radio, now = self.radio_of[i], self.world.t
+        if radio is not None and not radio.uplink(i, data, self.air_time()):
+            return  # lost on the air
         vehicle = self.vehicles[i]
         dropped = vehicle.counters.malformed + vehicle.counters.unknown
-        replies = vehicle.handle(data, self.world.t)
+        replies = vehicle.handle(data, now)
         if vehicle.counters.malformed + vehicle.counters.unknown == dropped:
             ep.peer = addr  # LogData goes to the most recent sender of a valid packet
         if ep.transport is not None:
             for reply in replies:
-                ep.transport.sendto(reply, addr)
+                if radio is None or radio.downlink(i, reply, self.air_time()):
+                    ep.transport.sendto(reply, addr)
+
+    def air_time(self) -> float:
+        """Simulation time from the wall clock (the World's advances in ticks, and not at all
+        while this loop is late): the time base of the simulated radios."""
+        if self._air0 is None:
+            return self.world.t
+        t_sim0, start = self._air0
+        return t_sim0 + (time.monotonic() - start) * self.speed
 
     async def _run_ticks(self) -> None:
         period = 1.0 / self.rate
         t_sim0 = self.world.t
         start = time.monotonic()
+        self._air0 = (t_sim0, start)
         k = 0
         while True:
             k += 1
@@ -279,8 +304,10 @@ class CrazyflieSimServer:
                 continue
             out = vehicle.tick(now, snapshot_of(i))
             if ep is not None and self._muted_until[i] <= now:
+                radio = self.radio_of[i]
                 for datagram in out:
-                    ep.send(datagram)
+                    if radio is None or radio.downlink(i, datagram, self.air_time()):
+                        ep.send(datagram)
 
     def _apply(self, f: Fault) -> None:
         log.info("fault %s on vehicle %d at t=%.2f", f.kind, f.index, self.world.t)
@@ -330,6 +357,10 @@ class CrazyflieSimServer:
     def positions(self) -> np.ndarray:
         """True positions (n, 3), a copy."""
         return self.call(lambda w: np.array(w.pos))
+
+    def radio_report(self) -> list[dict[str, float]]:
+        """Budget, vehicles and counters of each simulated radio (empty: no radios)."""
+        return self.call(lambda _: [r.report() for r in self.radios])
 
     def counters(self, i: int | None = None) -> dict[str, int]:
         """Counters of vehicle i, or summed over all vehicles."""

@@ -27,6 +27,7 @@ import numpy as np
 from gcs.clock import Clock
 from gcs.links.base import Link, LinkError, LinkOptions, TelemetrySink
 from gcs.links.crazyflie.guard import GarbageReport
+from gcs.links.crazyflie.radio import SetpointBucket, announce, driver_uri, plan
 from gcs.links.crazyflie.session import (
     CrazyflieSession,
     SessionError,
@@ -41,6 +42,7 @@ from gcs.links.crazyflie.state import (
     BIT_HL_ACTIVE,
     LinkCounters,
     VehicleState,
+    await_bits,
     setpoint_packet,
 )
 from gcs.links.crazyflie.uri import OPTIONS, normalize_options, parse_crazyflie_uri, validate_uri
@@ -87,11 +89,6 @@ class CrazyflieLink(LinkCounters, Link):
         self.auto_reconnect: bool = settings.get("reconnect", True)
         self.partial: bool = settings.get("partial", False)
         self.cache_dir: str | None = settings.get("cache", default_cache_dir())
-        if self.lost_after < 2.5 / self.rate:
-            log.warning(
-                "%s: lost after %.2f s is under 2.5 log periods at %.0f Hz: expect false losses",
-                uri, self.lost_after, self.rate,
-            )  # fmt: skip
         if opts.ids is not None:
             ids = list(opts.ids)
             if len(ids) != len(self.cf_uris):
@@ -103,6 +100,10 @@ class CrazyflieLink(LinkCounters, Link):
         else:
             ids = [f"cf{k + 1}" for k in range(len(self.cf_uris))]
         self._vehicles = {u: VehicleState(u, cu) for u, cu in zip(ids, self.cf_uris, strict=True)}
+        shares = plan(self.cf_uris, self.rate, settings.get("budget"), settings.get("radio"))
+        for v, share in zip(self._vehicles.values(), shares, strict=True):
+            v.share = share
+            v.bucket = None if share is None else SetpointBucket(share.per_vehicle)
         self._sink: TelemetrySink | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._worker: CommandWorker | None = None
@@ -141,6 +142,7 @@ class CrazyflieLink(LinkCounters, Link):
         self._sink = sink
         self._worker = CommandWorker(f"crazyflie-commands-{id(self):x}")
         vehicles = list(self._vehicles.values())
+        announce(self.uri, [v.share for v in vehicles], self.rate, self.lost_after)
         try:
             results = await asyncio.gather(
                 *(self._open(v) for v in vehicles), return_exceptions=True
@@ -169,13 +171,14 @@ class CrazyflieLink(LinkCounters, Link):
 
     async def _open(self, v: VehicleState) -> LinkError | None:
         """Open v's session; None on success, else the LinkError (closing the session)."""
-        session = CrazyflieSession(v.uri, self.cache_dir, on_log=ignore, on_lost=ignore)
+        cf_uri = driver_uri(v.uri, v.share)
+        session = CrazyflieSession(cf_uri, self.cache_dir, on_log=ignore, on_lost=ignore)
         session.on_log = self._bridge(self._on_log, v, session)
         session.on_lost = self._bridge(self._on_lost, v, session)
+        session.ping = v.share is None  # on a shared radio the ping costs 10 packets/s
         timeout = self._timeout()
-        fut = run_in_thread(
-            session.open, timeout, self.period_ms, name=f"crazyflie-connect {v.uri}"
-        )
+        period = self.period_ms if v.share is None else v.share.period_ms
+        fut = run_in_thread(session.open, timeout, period, name=f"crazyflie-connect {v.uri}")
         fut.add_done_callback(retrieve)
         try:
             await asyncio.wait_for(asyncio.shield(fut), timeout + 2.0)
@@ -403,30 +406,8 @@ class CrazyflieLink(LinkCounters, Link):
 
     async def _await_bits(self, ids: Sequence[str], ok: Callable[[int], bool], what: str) -> None:
         """Wait until fresh supervisor bits of every vehicle satisfy ``ok`` (if they are logged)."""
-        timeout = max(2.0, 10.0 / self.rate)
-        vehicles = [self._get(u) for u in ids]
-        start = {v.id: v.samples for v in vehicles}
-        deadline = self.clock.now() + timeout
-
-        checked = [
-            v for v in vehicles if v.session is not None and v.session.logs("supervisor.info")
-        ]
-
-        def pending() -> list[VehicleState]:
-            return [
-                v for v in checked
-                if not (v.samples > start[v.id] and v.bits is not None and ok(v.bits))
-            ]  # fmt: skip
-
-        while pending() and self.clock.now() < deadline:
-            await self.clock.sleep(min(0.02, 1.0 / self.rate))
-        late = pending()
-        if late:
-            detail = ", ".join(
-                f"{v.id} (supervisor bits {'none' if v.bits is None else f'{v.bits:#06x}'})"
-                for v in late
-            )
-            raise LinkError(f"{self.uri}: {detail} {what}")
+        hz = min([self.rate, *(v.share.log_hz() for v in self._vehicles.values() if v.share)])
+        await await_bits(self.clock, self.uri, [self._get(u) for u in ids], ok, what, hz)
 
     # ------------------------------------------------------------ streaming
     def send_setpoints(self, setpoints: Sequence[Setpoint]) -> None:
@@ -452,6 +433,9 @@ class CrazyflieLink(LinkCounters, Link):
         v.phase = "flying"
         if self.mode == "hl":
             self._waypoint(v, pos, vel, yaw)
+            return
+        if v.bucket is not None and not v.bucket.take(self.clock.now()):
+            v.thinned += 1  # over its share of the radio: the next setpoint supersedes it
             return
         v.streaming = True
         packet = setpoint_packet(self.setpoint_kind, pos, vel, yaw)

@@ -118,6 +118,7 @@ class CrazyflieSession:
         self.limits: dict[str, float] = {}  # posCtlPid.* values read at connect
         self.guard = PacketGuard(uri)  # malformed packets dropped before cflib sees them
         self.setpoints_sent = 0
+        self.ping = True  # False: stop cflib's latency ping (10 packets/s) once connected
         self._opened = False
         self._closing = False
         self._failure: str | None = None
@@ -127,8 +128,9 @@ class CrazyflieSession:
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------- open
-    def open(self, timeout: float, period_ms: int) -> None:
-        """Connect, read params, notify-setpoint-stop, enable HL, start logs; all by a deadline."""
+    def open(self, timeout: float, period_ms: int | Callable[[int], int]) -> None:
+        """Connect, read params, notify-setpoint-stop, enable HL, start logs; all by a deadline.
+        ``period_ms``: the log period, or a function of the number of state log blocks."""
         _init_cflib()
         from cflib.crazyflie import Crazyflie
 
@@ -147,6 +149,8 @@ class CrazyflieSession:
             if cf.link is not None:
                 self.guard.wrap(cf.link)
         self._wait(self._connected, deadline, timeout, "downloading the log and param TOCs")
+        if not self.ping:
+            cf.link_statistics.stop()  # started on connected; nothing here reads the latency
         self._wait(self._full, deadline, timeout, "reading the parameter values")
         self.protocol = int(cf.platform.get_protocol_version())
         self.limits = self._read_limits()
@@ -207,7 +211,9 @@ class CrazyflieSession:
         self._wait(done, deadline, timeout, "enabling the high-level commander")
         cf.param.remove_update_callback(group="commander", name="enHighLevel", cb=updated)
 
-    def _start_logs(self, deadline: float, timeout: float, period_ms: int) -> None:
+    def _start_logs(
+        self, deadline: float, timeout: float, period_ms: int | Callable[[int], int]
+    ) -> None:
         from cflib.crazyflie.log import LogConfig, LogTocElement
 
         cf = self.cf
@@ -217,6 +223,8 @@ class CrazyflieSession:
             return None if element is None else str(element.ctype)
 
         self.blocks = plan_blocks(available)
+        if callable(period_ms):
+            period_ms = period_ms(len(self.blocks))
         started: list[threading.Event] = []
         for k, names in enumerate(self.blocks):
             conf = LogConfig(name=f"state{k}", period_in_ms=period_ms)

@@ -17,6 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from gcs.clock import Clock
+from gcs.links.base import LinkError
+from gcs.links.crazyflie.radio import RadioShare, SetpointBucket
 from gcs.model.status import GROUND_Z  # above: flying, without supervisor bits
 from gcs.model.types import Telemetry, Vec3, VehicleLimits, VehicleStatus
 
@@ -85,6 +88,9 @@ class VehicleState:
     last_waypoint: float = -math.inf  # mode=hl: time of the last go_to waypoint
     reconnect: asyncio.Task[None] | None = None
     dropped: int = 0  # malformed packets dropped by this vehicle's earlier sessions
+    share: RadioShare | None = None  # its share of a radio's packet budget (None: no radio)
+    bucket: SetpointBucket | None = None  # at most share.per_vehicle setpoints/s
+    thinned: int = 0  # streamed setpoints not sent: over the radio share
 
     @property
     def garbage(self) -> int:
@@ -179,6 +185,14 @@ class LinkCounters:
         """Streamed setpoints replaced by a newer one before the command thread sent them."""
         return 0 if self._worker is None else int(self._worker.coalesced)
 
+    def thinned_setpoints(self) -> dict[str, int]:
+        """Streamed setpoints not sent: the vehicle was over its share of its radio's budget."""
+        return {u: v.thinned for u, v in self._vehicles.items()}
+
+    def radio_shares(self) -> dict[str, RadioShare | None]:
+        """Each vehicle's share of its radio's packet budget (None: no shared radio)."""
+        return {u: v.share for u, v in self._vehicles.items()}
+
     def log_packets(self) -> dict[str, int]:
         return {u: (v.session.log_packets if v.session else 0) for u, v in self._vehicles.items()}
 
@@ -206,3 +220,31 @@ class LinkCounters:
                 for why, n in dict(v.session.guard.reasons).items():
                     out[why] = out.get(why, 0) + n
         return out
+
+
+async def await_bits(
+    clock: Clock, uri: str, vehicles: Sequence[VehicleState], ok: Callable[[int], bool],
+    what: str, rate: float,
+) -> None:  # fmt: skip
+    """Wait until fresh supervisor bits of every vehicle satisfy ``ok`` (if they are logged)
+    within max(2 s, 10 log periods at ``rate`` Hz); else LinkError names the late ones."""
+    timeout = max(2.0, 10.0 / rate)
+    start = {v.id: v.samples for v in vehicles}
+    deadline = clock.now() + timeout
+    checked = [v for v in vehicles if v.session is not None and v.session.logs("supervisor.info")]
+
+    def pending() -> list[VehicleState]:
+        return [
+            v for v in checked
+            if not (v.samples > start[v.id] and v.bits is not None and ok(v.bits))
+        ]  # fmt: skip
+
+    while pending() and clock.now() < deadline:
+        await clock.sleep(min(0.02, 1.0 / rate))
+    late = pending()
+    if late:
+        detail = ", ".join(
+            f"{v.id} (supervisor bits {'none' if v.bits is None else f'{v.bits:#06x}'})"
+            for v in late
+        )
+        raise LinkError(f"{uri}: {detail} {what}")

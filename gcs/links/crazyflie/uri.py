@@ -19,6 +19,11 @@ Options go after ``?`` (e.g. ``udp://127.0.0.1:19850-19854?rate=50&mode=hl``):
 ``reconnect``  ``1`` (default) or ``0``: try to reconnect lost vehicles with backoff
 ``partial``    ``0`` (default: connect fails unless every vehicle answers) or ``1``
 ``cache``      TOC cache directory (default: the user cache dir), ``none`` to disable
+``budget``     packets/s of one Crazyradio, shared by the vehicles on it (default: from the
+               data rate, 1000 at 2M; see :mod:`gcs.links.crazyflie.radio`), a data rate
+               (``2M``, ``1M``, ``250K``) for its default, or ``0`` for none
+``radio``      the simulated radio (an index) the ``udp://`` vehicles share; without it they
+               have no shared budget (CrazySim: one UDP socket each)
 """
 
 from __future__ import annotations
@@ -29,7 +34,12 @@ from collections.abc import Mapping
 from typing import Any
 from urllib.parse import parse_qsl
 
-OPTIONS = ("rate", "mode", "setpoint", "lost", "timeout", "reconnect", "partial", "cache")
+from gcs.links.crazyflie.radio import parse_budget
+
+OPTIONS = (
+    "rate", "mode", "setpoint", "lost", "timeout", "reconnect", "partial", "cache", "budget",
+    "radio",
+)  # fmt: skip
 MAX_VEHICLES = 100
 
 _UDP = re.compile(r"^udp://(?P<host>[^:/?]+):(?P<first>\d+)(?:-(?P<last>\d+))?$")
@@ -137,6 +147,15 @@ def normalize_options(raw: dict[str, Any], uri: str = "") -> dict[str, Any]:
                 out[key] = False
             else:
                 raise ValueError(f"option {key} of {uri!r} must be 0 or 1, got {value!r}")
+        elif key == "budget":
+            try:
+                out[key] = parse_budget(value)
+            except ValueError as exc:
+                raise ValueError(f"option budget of {uri!r}: {exc}") from None
+        elif key == "radio":
+            if not str(value).isdigit():
+                raise ValueError(f"option radio of {uri!r} must be a radio index, got {value!r}")
+            out[key] = int(value)
         else:  # cache
             out[key] = None if str(value).lower() == "none" else str(value)
     return out
