@@ -1,13 +1,17 @@
 """Crazyflie link benchmark: real cflib 0.1.34 against simulated Crazyflies on loopback UDP.
 
-Run: .venv/bin/python bench/crazyflie.py [--quick]
+Run: .venv/bin/python bench/crazyflie.py [--quick] [--radio]
 
 * connect time of CrazyflieLink for 1 and 10 vehicles, TOC cache cold and warm; the baseline
   is 10 vehicles connected one after another (10 links of one) in the same run;
 * LogData per second received per vehicle (10 vehicles) for requested rates of 20, 50, 100 Hz;
 * setpoints per second sent to 10 flying vehicles by a fixed-rate loop (50 and 100 Hz), as
   counted at the simulator, and how many were lost (sent by the link - received by the sim);
-* close time of the 10-vehicle link.
+* close time of the 10-vehicle link;
+* vehicles per radio vs delivered setpoint rate: N vehicles on one simulated Crazyradio
+  (``--radio-budget``, the link's ``?radio=0``) streaming a 50 Hz loop, with the link keeping
+  to the radio's budget and with a link that ignores it (``budget=0``): setpoints/s received
+  per vehicle, the share of those sent that arrived, and the log rate.
 
 Everything runs in this process: the simulator on its own thread and event loop, cflib on its
 threads, the link on the main event loop. Times are wall clock on this machine.
@@ -29,6 +33,7 @@ import numpy as np
 from gcs.clock import RealClock
 from gcs.links.base import LinkOptions, SampleSink
 from gcs.links.crazyflie.link import CrazyflieLink
+from gcs.links.crazyflie.radio import ceiling, parse_budget
 from gcs.model.types import Setpoint, Telemetry
 from sim.crazyflie import CrazyflieSimServer, default_starts
 from sim.world import World
@@ -138,9 +143,74 @@ async def setpoint_rate(
     return received / elapsed, given, sent, sent - received, coalesced, worst * 1000.0
 
 
-async def main(quick: bool) -> None:
+async def radio_delivery(
+    n: int, budget: str, link_budget: str, loop_hz: float, seconds: float, cache: Path
+) -> tuple[float, float, float, float]:
+    """(setpoints/s received per vehicle (mean), lowest, received/sent, log samples/s per
+    vehicle) for n vehicles on one simulated radio of ``budget``."""
+    srv = CrazyflieSimServer(
+        World(default_starts(n), seed=0), base_port=0, radio_budget=parse_budget(budget)
+    ).start()
+    try:
+        query = f"?radio=0&budget={link_budget}&rate={loop_hz:g}&cache={cache}"
+        link = CrazyflieLink(
+            srv.uri_range + query, RealClock(), LinkOptions(connect_timeout=30.0, lost_after=3.0)
+        )
+        sink = CountingSink()
+        await link.connect(sink)
+        ids = link.vehicles()
+        await link.takeoff(ids, 1.0, 1.0)
+        await asyncio.sleep(1.2)
+        starts = default_starts(n)
+        sent0, logs0 = link.setpoints_sent(), dict(sink.samples)
+        recv0 = [srv.counters(i)["setpoints"] for i in range(n)]
+        t0 = time.perf_counter()
+        ticks = int(seconds * loop_hz)
+        for k in range(ticks):
+            delay = t0 + k / loop_hz - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            link.send_setpoints([Setpoint(u, (float(p[0]), float(p[1]), 1.0))
+                                 for u, p in zip(ids, starts, strict=True)])  # fmt: skip
+        span = time.perf_counter() - t0
+        logs = [(sink.samples.get(u, 0) - logs0.get(u, 0)) / span for u in ids]
+        await link.land(ids, 1.0)
+        await asyncio.sleep(1.0)
+        sent = sum(link.setpoints_sent()[u] - sent0[u] for u in ids)
+        got = np.array([srv.counters(i)["setpoints"] - recv0[i] for i in range(n)]) / span
+        await link.close()
+    finally:
+        srv.stop()
+    ratio = float(got.sum() * span / max(sent, 1))
+    return float(np.mean(got)), float(np.min(got)), ratio, float(np.mean(logs))
+
+
+async def radio_section(quick: bool, cache: Path) -> None:
+    loop_hz, seconds = 50.0, 2.0 if quick else 4.0
+    print()
+    print(f"Vehicles per simulated radio vs setpoints delivered ({loop_hz:.0f} Hz loop):")
+    print()
+    print("| radio | vehicles | link | setpoints/s per vehicle (mean, lowest) | received/sent "
+          "| log/s per vehicle |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    cases = [("250K", n) for n in ((5, 10) if quick else (2, 5, 8, 10, 15))]
+    cases += [] if quick else [("2M", ceiling(parse_budget("2M"), loop_hz))]
+    for budget, n in cases:
+        for link_budget, label in ((budget, "keeps the budget"), ("0", "ignores it")):
+            mean, low, ratio, log_hz = await radio_delivery(
+                n, budget, link_budget, loop_hz, seconds, cache / "radio"
+            )
+            print(f"| {budget} ({parse_budget(budget):g}/s, carries "
+                  f"{ceiling(parse_budget(budget), loop_hz)}) | {n} | {label} | {mean:.1f}, "
+                  f"{low:.1f} | {100 * ratio:.0f} % | {log_hz:.1f} |")  # fmt: skip
+
+
+async def main(quick: bool, radio_only: bool = False) -> None:
     seconds = 1.5 if quick else 4.0
     cache = Path(tempfile.mkdtemp(prefix="cf-bench-"))
+    if radio_only:
+        await radio_section(quick, cache)
+        return
     print(f"# Crazyflie link benchmark  (python {platform.python_version()}, {os.cpu_count()} cpus,"
           f" {'quick' if quick else 'full'} run)")  # fmt: skip
     print()
@@ -178,11 +248,13 @@ async def main(quick: bool) -> None:
     finally:
         one.stop()
         ten.stop()
+    await radio_section(quick, cache)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter measurements")
+    parser.add_argument("--radio", action="store_true", help="only vehicles per radio")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    asyncio.run(main(args.quick))
+    asyncio.run(main(args.quick, args.radio))

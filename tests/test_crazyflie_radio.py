@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.clock import ScaledClock
+from gcs.clock import RealClock, ScaledClock
 from gcs.links.base import LinkOptions, SampleSink
 from gcs.links.crazyflie.link import CrazyflieLink
 from gcs.links.crazyflie.radio import (
     RadioShare,
     SetpointBucket,
+    announce,
     ceiling,
     datarate_budget,
     driver_uri,
@@ -87,6 +88,32 @@ def test_udp_vehicles_share_a_simulated_radio_only_when_they_declare_it() -> Non
     for bad in ("radio=x", "budget=fast", "budget=-3"):
         with pytest.raises(ValueError):
             parse_crazyflie_uri(f"udp://127.0.0.1:19850?{bad}")
+
+
+def test_the_link_shares_each_radio_and_says_so(caplog: pytest.LogCaptureFixture) -> None:
+    link = CrazyflieLink("radio://0/80/2M/E7E7E7E701-0C,usb://0?rate=50", RealClock())
+    shares = link.radio_shares()
+    assert shares["cf13"] is None and len({id(s) for s in list(shares.values())[:12]}) == 1
+    share = shares["cf1"]
+    assert share is not None and share.per_vehicle == pytest.approx(75.0)
+    with caplog.at_level(logging.INFO, logger="gcs.links.crazyflie.radio"):
+        announce("L", list(shares.values()), 50.0, 1.0)
+    (said,) = [r.getMessage() for r in caplog.records]
+    assert said == (
+        "L: radio://0: budget 1000 packets/s (900 shared), 12 vehicle(s) at up to 75.0 "
+        "setpoints/s each, state log 50 Hz (asked 50); this radio carries 9 at 100 Hz, "
+        "18 at 50 Hz, 45 at 20 Hz (setpoints and log at that rate)"
+    )
+    caplog.clear()
+    crowded = plan(parse_crazyflie_uri("radio://0/80/2M/E7E7E7E701-64")[0], 50.0, None, None)
+    with caplog.at_level(logging.INFO, logger="gcs.links.crazyflie.radio"):
+        announce("L", crowded, 50.0, 0.2)
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 2  # 9 packets/s each; and an 8 Hz log is slow for a 0.2 s loss
+    assert "100 vehicle(s) at up to 9.0 setpoints/s each, state log 8.33 Hz" in (
+        warnings[0].getMessage()
+    )
+    assert "expect false losses" in warnings[1].getMessage()
 
 
 def test_log_period_rounds_up_only_under_a_cap() -> None:

@@ -1,7 +1,8 @@
 """Crazyflie 2.x through cflib: ``radio://`` ``usb://`` ``udp://`` (docs/crazyflie.md).
 
 ``link`` the adapter (``CrazyflieLink``); ``uri`` URI parsing; ``session`` one vehicle's cflib
-session; ``worker`` the command thread; ``state`` the logged state block.
+session; ``worker`` the command thread; ``state`` the logged state block; ``radio`` the packet
+budget of one Crazyradio shared by its vehicles.
 
 cflib runs its own threads: its callbacks reach the event loop through
 ``call_soon_threadsafe``, and every cflib call runs on a command thread

@@ -9,6 +9,10 @@ high-level commander; the control loop streams full-state (or position) setpoint
 high-level command to a vehicle that was streaming, notify-setpoint-stop hands control back to
 the high-level commander (the firmware ignores it otherwise).
 
+Vehicles on one Crazyradio (or one simulated radio, ``?radio=``) share its packet budget
+(:mod:`gcs.links.crazyflie.radio`): each gets an even share, its setpoints are thinned and its
+log rate capped to it, and connect logs the share and the radio's ceiling.
+
 Threads and units: see the package docstring (``gcs.links.crazyflie``).
 """
 

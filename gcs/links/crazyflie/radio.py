@@ -164,7 +164,7 @@ def announce(
     for share in distinct.values():
         short = share.per_vehicle < min(rate, 20.0)
         (log.warning if short else log.info)("%s: %s", link, share.describe())
-    hz = min([rate, *(s.log_hz() for s in distinct.values())])
+    hz = min([rate, *(1000.0 / s.period_ms() for s in distinct.values())])
     if lost_after < 2.5 / hz:
         log.warning(
             "%s: lost after %.2f s is under 2.5 log periods at %.0f Hz: expect false losses",
