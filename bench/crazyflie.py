@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.clock import RealClock
-from gcs.links.base import LinkOptions, SampleSink
+from gcs.links.base import LinkError, LinkOptions, SampleSink
 from gcs.links.crazyflie.link import CrazyflieLink
 from gcs.links.crazyflie.radio import ceiling, parse_budget
 from gcs.model.types import Setpoint, Telemetry
@@ -158,29 +158,40 @@ async def radio_delivery(
         )
         sink = CountingSink()
         await link.connect(sink)
-        ids = link.vehicles()
-        await link.takeoff(ids, 1.0, 1.0)
-        await asyncio.sleep(1.2)
-        starts = default_starts(n)
-        sent0, logs0 = link.setpoints_sent(), dict(sink.samples)
-        recv0 = [srv.counters(i)["setpoints"] for i in range(n)]
-        t0 = time.perf_counter()
-        ticks = int(seconds * loop_hz)
-        for k in range(ticks):
-            delay = t0 + k / loop_hz - time.perf_counter()
-            if delay > 0:
-                await asyncio.sleep(delay)
-            link.send_setpoints([Setpoint(u, (float(p[0]), float(p[1]), 1.0))
-                                 for u, p in zip(ids, starts, strict=True)])  # fmt: skip
-        span = time.perf_counter() - t0
-        logs = [(sink.samples.get(u, 0) - logs0.get(u, 0)) / span for u in ids]
-        await link.land(ids, 1.0)
-        await asyncio.sleep(1.0)
-        sent = sum(link.setpoints_sent()[u] - sent0[u] for u in ids)
-        got = np.array([srv.counters(i)["setpoints"] - recv0[i] for i in range(n)]) / span
-        await link.close()
+        try:
+            return await radio_stream(srv, link, sink, loop_hz, seconds)
+        finally:
+            await link.close()
     finally:
         srv.stop()
+
+
+async def radio_stream(
+    srv: CrazyflieSimServer, link: CrazyflieLink, sink: CountingSink, loop_hz: float,
+    seconds: float,
+) -> tuple[float, float, float, float]:  # fmt: skip
+    """Take off, stream, land: the measurements of ``radio_delivery``."""
+    n = srv.world.n
+    ids = link.vehicles()
+    await link.takeoff(ids, 1.0, 1.0)
+    await asyncio.sleep(1.2)
+    starts = default_starts(n)
+    sent0, logs0 = link.setpoints_sent(), dict(sink.samples)
+    recv0 = [srv.counters(i)["setpoints"] for i in range(n)]
+    t0 = time.perf_counter()
+    ticks = int(seconds * loop_hz)
+    for k in range(ticks):
+        delay = t0 + k / loop_hz - time.perf_counter()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        link.send_setpoints([Setpoint(u, (float(p[0]), float(p[1]), 1.0))
+                             for u, p in zip(ids, starts, strict=True)])  # fmt: skip
+    span = time.perf_counter() - t0
+    logs = [(sink.samples.get(u, 0) - logs0.get(u, 0)) / span for u in ids]
+    await link.land(ids, 1.0)
+    await asyncio.sleep(1.0)
+    sent = sum(link.setpoints_sent()[u] - sent0[u] for u in ids)
+    got = np.array([srv.counters(i)["setpoints"] - recv0[i] for i in range(n)]) / span
     ratio = float(got.sum() * span / max(sent, 1))
     return float(np.mean(got)), float(np.min(got)), ratio, float(np.mean(logs))
 
@@ -197,12 +208,16 @@ async def radio_section(quick: bool, cache: Path) -> None:
     cases += [] if quick else [("2M", ceiling(parse_budget("2M"), loop_hz))]
     for budget, n in cases:
         for link_budget, label in ((budget, "keeps the budget"), ("0", "ignores it")):
-            mean, low, ratio, log_hz = await radio_delivery(
-                n, budget, link_budget, loop_hz, seconds, cache / "radio"
-            )
-            print(f"| {budget} ({parse_budget(budget):g}/s, carries "
-                  f"{ceiling(parse_budget(budget), loop_hz)}) | {n} | {label} | {mean:.1f}, "
-                  f"{low:.1f} | {100 * ratio:.0f} % | {log_hz:.1f} |")  # fmt: skip
+            head = (f"| {budget} ({parse_budget(budget):g}/s, carries "
+                    f"{ceiling(parse_budget(budget), loop_hz)}) | {n} | {label} |")  # fmt: skip
+            try:
+                mean, low, ratio, log_hz = await radio_delivery(
+                    n, budget, link_budget, loop_hz, seconds, cache / "radio"
+                )
+            except LinkError as exc:  # e.g. a take-off not confirmed: its log data was lost
+                print(f"{head} failed: {str(exc).split(': ', 1)[-1]} | | |")
+                continue
+            print(f"{head} {mean:.1f}, {low:.1f} | {100 * ratio:.0f} % | {log_hz:.1f} |")
 
 
 async def main(quick: bool, radio_only: bool = False) -> None:

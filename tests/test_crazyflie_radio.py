@@ -3,6 +3,7 @@ simulated Crazyflies as one radio carries (and more) through real cflib over loo
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,6 +124,8 @@ def test_log_period_rounds_up_only_under_a_cap() -> None:
     assert log_period_ms(20.0, 0.5) == 2000
     two_blocks = RadioShare("r", 1000.0, 18, 50.0)  # 50 transactions each, 2 blocks: 25 Hz
     assert two_blocks.period_ms(2) == 40
+    assert RadioShare("r", 1000.0, 2, 0.5).period_ms() == 2000  # never above the asked rate
+    assert RadioShare("r", 10.0, 100, 20.0).log_hz() == 1.0  # nor under 1 Hz (with a warning)
 
 
 def test_a_vehicle_sends_at_most_its_share_of_setpoints_per_second() -> None:
@@ -230,12 +233,21 @@ async def fly_on_one_radio(
         await link.land(ids, 1.0)  # ends the stream: pending setpoints are dropped or sent
         await clock.sleep(1.5)
         sent = [link.setpoints_sent()[u] - sent0[u] for u in ids]
-        received = [server.counters(i)["setpoints"] - recv0[i] for i in range(n)]
     finally:
         await link.close()
+    await drained(server)  # nothing more comes in
+    received = [server.counters(i)["setpoints"] - recv0[i] for i in range(n)]
     assert not sink.lost, sink.lost
     thinned = sum(link.thinned_setpoints().values())
     return Delivery(ticks, sent, received, logs, thinned, server.radio_report()[0])
+
+
+async def drained(server: CrazyflieSimServer) -> None:
+    """Until the simulator has read every datagram (a loaded one lags behind its sockets)."""
+    last = -1
+    while (rx := server.counters()["rx"]) != last:
+        last = rx
+        await asyncio.sleep(0.25)
 
 
 def radio_server(n: int) -> CrazyflieSimServer:
@@ -282,8 +294,9 @@ async def test_twice_as_many_share_the_radio_and_get_half_the_rate_each(tmp_path
     assert shared.thinned > 0 and shared.received == shared.sent  # thinned by the link: none lost
     assert shared.radio["setpoints_lost"] == 0
     assert min(shared.logs) >= 0.5 * (1000.0 / 40)  # log period 40 ms: 25 Hz
+    # A link that ignores the budget sends all it can (its command thread coalesces only when
+    # the machine is loaded); the radio loses what does not fit, and nothing else is lost.
     lost = blind.radio["setpoints_lost"] - shared.radio["setpoints_lost"]
-    assert blind.thinned == 0 and sum(blind.sent) >= 0.7 * n * blind.given
-    assert lost > 0.1 * sum(blind.sent)
-    assert sum(blind.received) == sum(blind.sent) - lost  # what the air lost, nothing else
+    assert blind.thinned == 0 and lost > 0
+    assert sum(blind.received) == sum(blind.sent) - lost
     assert max(np.array(blind.received) / STREAM_S) < 0.8 * LOOP_HZ

@@ -112,7 +112,7 @@ class RadioShare:
 
     def log_hz(self, blocks: int = 1) -> float:
         """The state log rate each vehicle gets with ``blocks`` log blocks (<= the asked one)."""
-        return max(MIN_LOG_HZ, min(self.asked_hz, self.per_vehicle / blocks))
+        return min(self.asked_hz, max(MIN_LOG_HZ, self.per_vehicle / blocks))
 
     def period_ms(self, blocks: int = 1) -> int:
         return log_period_ms(self.asked_hz, self.log_hz(blocks))
