@@ -30,7 +30,6 @@ from sim.world import World
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
-RCVBUF = 1 << 20  # bytes of receive buffer per vehicle's socket
 
 
 def bind_port_range(host: str, base_port: int, n: int, attempts: int = 64) -> list[socket.socket]:
@@ -42,9 +41,6 @@ def bind_port_range(host: str, base_port: int, n: int, attempts: int = 64) -> li
             for k in range(n):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
-                # a simulator that falls behind for a moment must not lose datagrams in the
-                # kernel: that would pass for radio losses (sim.crtp_radio)
-                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
                 s.bind((host, first + k))
             return socks
         except OSError:

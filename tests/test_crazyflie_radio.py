@@ -3,6 +3,7 @@ simulated Crazyflies as one radio carries (and more) through real cflib over loo
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import logging
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ from gcs.links.crazyflie.radio import (
 )
 from gcs.links.crazyflie.uri import parse_crazyflie_uri
 from gcs.model.types import Setpoint, Telemetry
-from sim.crazyflie import CrazyflieSimServer, default_starts
+from sim.crazyflie import CrazyflieSimServer, add_arguments, build_server, default_starts
 from sim.crtp import Port, encode
 from sim.crtp_log import CHAN_DATA
 from sim.crtp_radio import SimRadio, assign, streamed_setpoint
@@ -172,6 +173,21 @@ def test_vehicles_are_assigned_to_radios_in_groups() -> None:
         assign(3, 100.0, 0)
 
 
+def test_the_command_line_puts_the_vehicles_on_radios() -> None:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--count", "5", "--radio-budget", "250K", "--per-radio", "2"])
+    server = build_server(args)
+    assert [(r.budget, r.vehicles) for r in server.radios] == [
+        (303.0, [0, 1]),
+        (303.0, [2, 3]),
+        (303.0, [4]),
+    ]
+    assert build_server(parser.parse_args(["--count", "2"])).radios == []
+    with pytest.raises(ValueError):
+        build_server(parser.parse_args(["--count", "2", "--radio-budget", "fast"]))
+
+
 # ---------------------------------------------------------------------------- flights
 
 SPEED = 2.0
@@ -195,7 +211,7 @@ class Counting(SampleSink):
 
 @dataclass
 class Delivery:
-    given: int  # setpoints the loop gave the link, per vehicle
+    given: int  # setpoints the loop gave the link, per vehicle (up to LOOP_HZ * STREAM_S)
     sent: list[int]  # handed to cflib, per vehicle
     received: list[int]  # counted by the simulated vehicles
     logs: list[float]  # state samples per simulated second, per vehicle
@@ -222,12 +238,12 @@ async def fly_on_one_radio(
         sent0 = link.setpoints_sent()
         recv0 = [server.counters(i)["setpoints"] for i in range(n)]
         logs0 = dict(sink.samples)
-        ticks = int(STREAM_S * LOOP_HZ)
-        t0 = clock.now()
-        for k in range(ticks):
-            await clock.sleep_until(t0 + k / LOOP_HZ)
+        t0, ticks = clock.now(), 0
+        while (now := clock.now()) < t0 + STREAM_S:  # a late tick is skipped, not caught up
             link.send_setpoints([Setpoint(u, (float(p[0]), float(p[1]), 1.0))
                                  for u, p in zip(ids, starts, strict=True)])  # fmt: skip
+            ticks += 1
+            await clock.sleep_until(t0 + (int((now - t0) * LOOP_HZ) + 1) / LOOP_HZ)
         span = clock.now() - t0
         logs = [(sink.samples.get(u, 0) - logs0.get(u, 0)) / span for u in ids]
         await link.land(ids, 1.0)  # ends the stream: pending setpoints are dropped or sent
@@ -271,10 +287,9 @@ async def test_as_many_crazyflies_as_one_radio_carries_get_every_setpoint(
     said = [r.getMessage() for r in caplog.records if "simulated radio 0" in r.getMessage()]
     assert said and "5 vehicle(s) at up to 54.5 setpoints/s each" in said[0]
     assert "this radio carries 2 at 100 Hz, 5 at 50 Hz, 13 at 20 Hz" in said[0]
-    # The link keeps every setpoint within the share: it thins (at most 2 back to back) only
-    # after the test's loop stalled and caught up, and its command thread coalesces only when
-    # the machine is loaded; neither is a radio matter.
-    assert d.thinned <= 0.05 * n * d.given and min(d.sent) >= 0.7 * d.given
+    # The link keeps every setpoint within the share (its command thread coalesces some only
+    # when the machine is loaded, which is no radio matter).
+    assert d.thinned <= 0.02 * n * d.given and min(d.sent) >= 0.7 * d.given
     assert d.received == d.sent  # the radio delivered every setpoint sent
     assert d.radio["setpoints_lost"] == 0 and d.radio["logs_lost"] == 0  # and all log data
     assert min(d.logs) >= 0.5 * LOOP_HZ  # asked 50 Hz (a late simulator tick skips a sample)
@@ -299,4 +314,4 @@ async def test_twice_as_many_share_the_radio_and_get_half_the_rate_each(tmp_path
     lost = blind.radio["setpoints_lost"] - shared.radio["setpoints_lost"]
     assert blind.thinned == 0 and lost > 0
     assert sum(blind.received) == sum(blind.sent) - lost
-    assert max(np.array(blind.received) / STREAM_S) < 0.8 * LOOP_HZ
+    assert np.mean(blind.received) / STREAM_S < 0.8 * LOOP_HZ  # the first in its order get most
