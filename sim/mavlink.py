@@ -51,6 +51,18 @@ def _starts(text: str) -> list[list[float]]:
     return out
 
 
+def _loss(text: str) -> tuple[float, float]:
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if not 1 <= len(vals) <= 2 or not all(0.0 <= v <= 1.0 for v in vals):
+        raise argparse.ArgumentTypeError(
+            f"--loss {text!r} must be a fraction 0..1 of lost datagrams, or UP,DOWN: one each way"
+        )
+    return (vals[0], vals[-1])
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Simulated PX4 / ArduPilot multicopters speaking MAVLink 2 over UDP, addressed like "
@@ -88,6 +100,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--duration", type=float, default=None, help="stop after N wall seconds")
     parser.add_argument("--stats-file", default=None, help="write traffic counters (JSON) at exit")
+    parser.add_argument(
+        "--loss", type=_loss, default=(0.0, 0.0), metavar="UP[,DOWN]",
+        help="fraction 0..1 of datagrams lost toward the vehicles (commands, setpoints) and, "
+        "after the comma, from them (telemetry); one number: both ways (seeded by --seed)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -124,6 +141,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         fault_epoch="arm" if args.mission else "start",
         arena=arena,
         seed=args.seed,
+        loss=args.loss,
     )
 
 
@@ -155,6 +173,8 @@ def traffic_stats(sim: MavlinkSim) -> dict[str, Any]:
     return {
         "tx_datagrams": s.tx_datagrams,
         "tx_errors": s.tx_errors,
+        "tx_lost": s.tx_lost,
+        "rx_lost": s.rx_lost,
         "rx_datagrams": s.rx_datagrams,
         "rx_frames": s.rx_frames,
         "rx_rejected": s.rx_rejected,

@@ -5,7 +5,9 @@ destinations (the GCS port, 14550, and its API port 14540 + system id) and to ev
 sent it valid MAVLink in the last ``peer_ttl`` seconds (a ``udpout`` station, MAVSDK ...), as
 PX4 learns its partner's address. Frames are cut by header, decoded per source address, and
 verified against the group's signing state when a key is set (unsigned and forged frames are
-dropped and counted).
+dropped and counted). ``loss = (up, down)`` drops that fraction of the datagrams received
+(uplink: the station's commands and setpoints) and of those sent, each destination on its own
+(downlink: telemetry), drawn from ``rng``; counted in ``rx_lost`` and ``tx_lost``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from gcs.links.mavlink.codec import Decoder, Frame, MAVLinkMessage, make_signing, split_frames
 
@@ -36,6 +40,8 @@ class NetStats:
     bad_datagrams: int = 0  # datagrams with bytes that are no MAVLink frame
     tx_datagrams: int = 0
     tx_errors: int = 0
+    rx_lost: int = 0  # datagrams received and dropped by the loss option
+    tx_lost: int = 0  # datagrams not sent by the loss option
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
 
 
@@ -61,6 +67,8 @@ class VehicleSocket:
         stats: NetStats,
         key: bytes | None = None,
         peer_ttl: float = 10.0,
+        loss: tuple[float, float] = (0.0, 0.0),
+        rng: np.random.Generator | None = None,
     ) -> None:
         self.members = members
         self.destinations = destinations
@@ -72,6 +80,8 @@ class VehicleSocket:
         self._peers: dict[Addr, float] = {}
         self._peer_ttl = peer_ttl
         self._cache: dict[int, tuple[Addr, ...]] = {}
+        self._loss = loss
+        self._rng = rng if rng is not None else np.random.default_rng(0)
         self.sock: socket.socket | None = None
         self.address: Addr = ()
 
@@ -110,6 +120,9 @@ class VehicleSocket:
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
         stats = self.stats
+        if self._loss[0] > 0 and self._rng.random() < self._loss[0]:
+            stats.rx_lost += 1
+            return
         stats.rx_datagrams += 1
         frames, bad, _ = split_frames(data)
         if bad:
@@ -149,7 +162,11 @@ class VehicleSocket:
             both = (*self.destinations.get(k, []), *self._peers)
             dests = self._cache[k] = tuple(dict.fromkeys(both))
         stats = self.stats
+        down = self._loss[1]
         for dest in dests:
+            if down > 0 and self._rng.random() < down:
+                stats.tx_lost += 1
+                continue
             try:
                 sock.sendto(data, dest)
                 stats.tx_datagrams += 1

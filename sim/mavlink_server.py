@@ -112,6 +112,7 @@ class SimConfig:
     params: VehicleParams = field(default_factory=VehicleParams)
     arena: Any = None
     seed: int = 0
+    loss: tuple[float, float] = (0.0, 0.0)  # fractions of datagrams lost: uplink, downlink
 
     def __post_init__(self) -> None:
         try:
@@ -132,6 +133,8 @@ class SimConfig:
             raise ValueError(f"local origin must be 'shared' or 'start', got {self.local_origin!r}")
         if self.starts is not None and len(self.starts) != self.count:
             raise ValueError(f"{len(self.starts)} start positions given for {self.count} vehicles")
+        if len(self.loss) != 2 or not all(math.isfinite(v) and 0 <= v <= 1 for v in self.loss):
+            raise ValueError(f"loss must be two fractions 0..1 (uplink, downlink), got {self.loss}")
         for f in self.faults:
             if not 1 <= f.sysid <= self.count:
                 raise ValueError(f"fault {f.kind} names system {f.sysid}; ids are 1..{self.count}")
@@ -149,6 +152,7 @@ class MavlinkSim:
         )
         self.world = World(starts, cfg.params, cfg.arena, cfg.seed, auto_arm=False)
         self.stats = NetStats()
+        self._loss_rng = np.random.default_rng([cfg.seed, 0x1055])  # the loss option's draws
         self.schedule = StreamSchedule(cfg.seed)
         self.autopilots: list[Autopilot] = []
         self.requests: list[Requests] = []
@@ -199,6 +203,8 @@ class MavlinkSim:
                 dispatch=self._dispatch,
                 stats=self.stats,
                 key=cfg.signing_key,
+                loss=(float(cfg.loss[0]), float(cfg.loss[1])),
+                rng=self._loss_rng,
             )
             self.sockets.append(sock)
             self._socket_of.extend([sock] * len(members))

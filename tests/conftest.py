@@ -16,6 +16,7 @@ REALTIME_MODULES = (
     "test_crazyflie_",
     "test_daemon",
     "test_link_limits",
+    "test_loss_mavlink",
     "test_loop_operator",
     "test_mavlink_",
     "test_secure_bus",

@@ -13,6 +13,8 @@ URI: ``sim://`` with optional query options, e.g. ``sim://?rate=100&noise=0.003&
 ``endurance``  seconds of flight on a full battery (default the vehicle model's, 420)
 ``swap_after`` seconds a vehicle stands on the ground, motors off and disarmed, before a person
                swaps its battery for a full one (default 20; ``0`` or ``off``: never)
+``loss``       ``UP[,DOWN]``: fractions (0..1) of lost packets, uplink (setpoints, commands) and
+               downlink (telemetry); one number is both ways (default 0). Seeded (``seed``)
 
 The world is advanced on the link's clock by its own task, and to the current clock time before
 every command, so a command takes effect exactly when it is sent: with a ``SimClock`` a flight is
@@ -22,6 +24,13 @@ seconds of silence it is reported gone.
 
 ``faults`` is the link's fault injector (every kind of ``gcs.model.faults``); ``.world`` is
 exposed for tests.
+
+Loss: each vehicle's setpoint and each vehicle's telemetry sample is one packet, lost on its own.
+A command (arm, take-off, land, go_to, stop, emergency stop) is an acknowledged exchange, as on
+the radio and MAVLink links: an attempt counts when neither the command (uplink) nor its
+acknowledgement (downlink) is lost; the vehicles without one get it again after
+``COMMAND_RETRY`` s, at most ``COMMAND_ATTEMPTS`` times (a command whose acknowledgement was lost
+has acted already, and acts again). ``lost`` counts the packets dropped each way.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
@@ -44,7 +53,11 @@ from gcs.model.types import Setpoint, Vec3, VehicleLimits, VehicleStatus
 
 log = logging.getLogger(__name__)
 
-_OPTIONS = ("rate", "dt", "telemetry", "noise", "n", "seed", "arm", "endurance", "swap_after")
+_OPTIONS = (
+    "rate", "dt", "telemetry", "noise", "n", "seed", "arm", "endurance", "swap_after", "loss",
+)  # fmt: skip
+COMMAND_RETRY = 0.05  # s before a command that got no acknowledgement is sent again (loss=)
+COMMAND_ATTEMPTS = 10
 
 SWAP_AFTER = 20.0  # s on the ground before a simulated battery is swapped (sim://?swap_after=)
 
@@ -71,9 +84,16 @@ def parse_sim_uri(uri: str) -> dict[str, Any]:
                 out[key] = value
             elif key == "swap_after" and value == "off":
                 out[key] = 0.0
+            elif key == "loss":
+                out[key] = _loss(value)
             else:
                 out[key] = float(value)
         except ValueError:
+            if key == "loss":
+                raise ValueError(
+                    f"option loss={value!r} in {uri!r} must be a fraction 0..1 of lost packets, "
+                    "or UP,DOWN: one for each way"
+                ) from None
             raise ValueError(f"option {key}={value!r} in {uri!r} is not valid") from None
     for key in ("rate", "telemetry"):
         if key in out and not (math.isfinite(out[key]) and out[key] > 0):
@@ -89,6 +109,17 @@ def parse_sim_uri(uri: str) -> dict[str, Any]:
     if "n" in out and out["n"] < 1:
         raise ValueError(f"option n in {uri!r} must be at least 1")
     return out
+
+
+def _loss(text: str) -> tuple[float, float]:
+    """``UP[,DOWN]`` -> (uplink, downlink) fractions in [0, 1]; ValueError otherwise."""
+    parts = text.split(",")
+    if not 1 <= len(parts) <= 2:
+        raise ValueError
+    vals = [float(v) for v in parts]
+    if not all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in vals):
+        raise ValueError
+    return (vals[0], vals[-1])
 
 
 def _status_map() -> NDArray[np.int8]:
@@ -168,6 +199,9 @@ class LoopbackLink(Link):
         self._gone: set[int] = set()
         self._status_map = _status_map()
         self.telemetry_batches = 0
+        self._loss: tuple[float, float] = self.query.get("loss", (0.0, 0.0))
+        self._rng = np.random.default_rng([self.query.get("seed", opts.seed), 0x1055])
+        self.lost = {"up": 0, "down": 0}  # packets dropped by the loss option, each way
 
     # -- lifecycle --------------------------------------------------------------------------
 
@@ -259,6 +293,12 @@ class LoopbackLink(Link):
         pos, vel, yaw, battery = w.measure()
         talking = np.asarray(w.talking)
         rows = np.flatnonzero(talking)
+        if self._loss[1] > 0 and len(rows):
+            kept = self._rng.random(len(rows)) >= self._loss[1]
+            self.lost["down"] += int(len(rows) - kept.sum())
+            rows = rows[kept]
+            talking = np.zeros_like(talking)
+            talking[rows] = True  # heard: a vehicle whose every sample is lost falls silent
         for i in np.flatnonzero(~talking):
             since = self._silent_since.setdefault(int(i), now)
             if i not in self._gone and now - since >= self.options.lost_after:
@@ -284,28 +324,63 @@ class LoopbackLink(Link):
         except KeyError as exc:
             raise LinkError(f"{self.uri}: no vehicle {exc.args[0]!r} on this link") from None
 
+    async def _command(
+        self, rows: NDArray[np.intp], act: Callable[[NDArray[np.intp]], None]
+    ) -> None:
+        """``act(k)`` for the indices ``k`` into ``rows`` that the command reaches, again for
+        those whose acknowledgement did not come back (see Loss in the module docstring)."""
+        up, down = self._loss
+        todo = np.arange(len(rows))
+        for attempt in range(COMMAND_ATTEMPTS):
+            if attempt:
+                await self.clock.sleep(COMMAND_RETRY)
+            self._sync()
+            if up == 0 and down == 0:
+                act(todo)
+                return
+            got = self._rng.random(len(todo)) >= up
+            acked = got & (self._rng.random(len(todo)) >= down)
+            self.lost["up"] += int(len(todo) - got.sum())
+            self.lost["down"] += int(got.sum() - acked.sum())
+            if got.any():
+                act(todo[got])
+            todo = todo[~acked]
+            if len(todo) == 0:
+                return
+        names = ", ".join(self._ids[int(rows[k])] for k in todo)
+        raise LinkError(
+            f"{self.uri}: no acknowledgement from {names} after {COMMAND_ATTEMPTS} attempts"
+        )
+
     async def arm(self, ids: Sequence[str]) -> None:
         rows = self._rows(ids)
-        self._sync()
-        self._world.arm(rows)
+        await self._command(rows, lambda k: self._world.arm(rows[k]))
 
     async def takeoff(self, ids: Sequence[str], altitude: float, duration: float) -> None:
         rows = self._rows(ids)
         if not (math.isfinite(altitude) and altitude > 0):
             raise LinkError(f"{self.uri}: take-off altitude must be > 0 m, got {altitude}")
-        self._sync()
-        self._world.takeoff(rows, altitude, duration if duration > 0 else None)
+        span = duration if duration > 0 else None
+        await self._command(rows, lambda k: self._world.takeoff(rows[k], altitude, span))
 
     async def land(self, ids: Sequence[str], duration: float) -> None:
         rows = self._rows(ids)
-        self._sync()
-        self._world.land(rows, duration if duration > 0 else None)
+        span = duration if duration > 0 else None
+        await self._command(rows, lambda k: self._world.land(rows[k], span))
 
     async def go_to(self, targets: Mapping[str, Vec3], duration: float) -> None:
         rows = self._rows(list(targets))
-        self._sync()
         goal = np.array(list(targets.values()), dtype=float).reshape(-1, 3)
-        self._world.go_to(rows, goal, duration if duration > 0 else None)
+        span = duration if duration > 0 else None
+        await self._command(rows, lambda k: self._world.go_to(rows[k], goal[k], span))
+
+    def _delivered(self, n: int) -> NDArray[np.bool_] | None:
+        """Which of ``n`` setpoints get through (None: all, no loss)."""
+        if self._loss[0] == 0:
+            return None
+        got = self._rng.random(n) >= self._loss[0]
+        self.lost["up"] += int(n - got.sum())
+        return got
 
     def send_setpoints(self, setpoints: Sequence[Setpoint]) -> None:
         if not setpoints:
@@ -314,6 +389,9 @@ class LoopbackLink(Link):
         pos = np.array([s.pos for s in setpoints], dtype=float)
         vel = np.array([s.vel for s in setpoints], dtype=float)
         yaw = np.array([s.yaw for s in setpoints], dtype=float)
+        got = self._delivered(len(rows))
+        if got is not None:
+            rows, pos, vel, yaw = rows[got], pos[got], vel[got], yaw[got]
         self._sync()
         self._world.set_position(rows, pos, vel, yaw)
 
@@ -328,18 +406,22 @@ class LoopbackLink(Link):
         if len(ids) == 0:
             return
         rows = self._rows(ids)
+        heading: Any = 0.0 if yaw is None else yaw
+        got = self._delivered(len(rows))
+        if got is not None:
+            rows, pos, vel = rows[got], pos[got], vel[got]
+            if np.ndim(heading):
+                heading = np.asarray(heading)[got]
         self._sync()
-        self._world.set_position(rows, pos, vel, 0.0 if yaw is None else yaw)
+        self._world.set_position(rows, pos, vel, heading)
 
     async def stop(self, ids: Sequence[str]) -> None:
         rows = self._rows(ids)
-        self._sync()
-        self._world.hover(rows)
+        await self._command(rows, lambda k: self._world.hover(rows[k]))
 
     async def emergency_stop(self, ids: Sequence[str]) -> None:
         rows = self._rows(ids)
-        self._sync()
-        self._world.emergency_stop(rows)
+        await self._command(rows, lambda k: self._world.emergency_stop(rows[k]))
 
     # -- faults -----------------------------------------------------------------------------
 
