@@ -45,7 +45,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 # Every benchmark (several minutes); QUICK=1 for a short run of each.
-bench: $(STAMP) browser
+bench: $(STAMP) browser broker
 	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f $(if $(QUICK),--quick) || exit 1; done
 
 clean:
