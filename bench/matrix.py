@@ -19,7 +19,8 @@ Three parts, one table (case, expected outcome, observed outcome, survived yes/n
   the command reached the station and the refusal.
 - **station**: the real-time cases that need processes, a broker or raw sockets, re-run from the
   test suite (pytest, one node each): broker down mid-flight, SIGTERM, SIGKILL, rogue MAVLink
-  heartbeats and fake system ids, garbage CRTP datagrams, the TLS/ACL broker.
+  heartbeats and fake system ids, garbage CRTP datagrams, the TLS/ACL broker, and a mission over
+  MAVLink (``python -m sim mavlink --loss 0.2``) in real time.
 
 ``--quick``: the formation switch only (no fault, gust, carry, kill, loss), every attack, and the
 station cases' first node each.
@@ -61,10 +62,8 @@ MISSIONS = {
     "formation_switch": "formation_switch.yaml",
     "split_merge": "split_merge_rhombus.yaml",
 }
-SIM_FAULTS = (
-    "none", "gust", "gust_severe", "carry", "kill", "slow", "loss", "loss_up", "loss_down",
-    "disk_full",
-)  # fmt: skip
+SIM_FAULTS: tuple[str, ...] = ("none", "gust", "gust_severe", "carry", "kill", "slow", "loss")
+SIM_FAULTS += ("loss_up", "loss_down", "disk_full")
 GUSTS = {"gust": (2.0, 3.5, 0.3, 0.6), "gust_severe": (4.0, 7.0, 0.4, 0.8)}  # m/s^2, s: min, max
 CI_FAULTS = ("gust", "carry", "kill", "loss")  # tests/test_fault_matrix.py
 HOLD = 4.0  # s: every hold of the missions cut to this, so that a flight takes seconds
@@ -82,8 +81,7 @@ EXPECTED = {
     "loss": "passes; no removal, no link loss; separation >= safety",
     "disk_full": "the log degrades (one error); the flight lands and passes; no removal",
 }
-for _way in ("loss_up", "loss_down"):
-    EXPECTED[_way] = EXPECTED["loss"]
+EXPECTED |= {"loss_up": EXPECTED["loss"], "loss_down": EXPECTED["loss"]}
 LAG_REASONS = ("time window of phase", "formation not kept", "the landing of every UAV")
 
 
@@ -414,6 +412,9 @@ def run_attacks() -> list[Outcome]:
 # --- the station's real-time cases, re-run from the test suite ------------------------------
 
 STATION = [
+    ("navigation over MAVLink, 20 % of the datagrams lost each way (real time)",
+     "passes; no removal, no link loss",
+     ["tests/test_loss_mavlink.py::test_a_mission_over_mavlink_with_a_fifth_lost_each_way_passes"]),
     ("broker down mid-flight (stopped, restarted)", "the flight is unaffected; the bus reconnects",
      ["tests/test_daemon_service.py::test_broker_restart_mid_flight_leaves_the_flight_unaffected"]),
     ("SIGTERM to the station mid-flight", "the swarm lands; the log is closed; exit 0",

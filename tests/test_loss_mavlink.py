@@ -4,12 +4,16 @@ sockets, wall clock: in tests/conftest.py REALTIME_MODULES)."""
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 import pytest
 
 from gcs.links.mavlink.codec import mavlink
 from sim.mavlink import add_arguments, config_from_args
 from sim.mavlink_server import SimConfig
+from tests import test_mavlink_fly as mavlink_fly
+from tests.test_mavlink_fly import ROOT, fly_over_mavlink, shortened
 from tests.test_mavlink_support import eventually, raw_gcs_with_sim
 
 M = mavlink
@@ -68,3 +72,25 @@ async def test_without_loss_nothing_is_dropped() -> None:
     async with raw_gcs_with_sim(count=1) as (_gcs, sim):
         await eventually(lambda: sim.stats.tx_datagrams >= 200, 20.0, "telemetry sent")
         assert sim.stats.tx_lost == 0 and sim.stats.rx_lost == 0
+
+
+async def test_a_mission_over_mavlink_with_a_fifth_lost_each_way_passes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``gcs fly`` against ``python -m sim mavlink --loss 0.2`` (both processes, real UDP, in
+    real time): commands and parameters are retried until acknowledged and the telemetry gaps
+    are short, so the mission passes with no removal and no link loss. (At 3x real time it does
+    not: a lost command waits for the link's 1 s wall-clock acknowledgement timeout, 3 s of
+    mission time, and the take-off window of 3 s is missed.)"""
+    monkeypatch.setattr(mavlink_fly, "SPEED", 1.0)
+    mission = shortened(ROOT / "missions" / "navigation_triangle.yaml", tmp_path / "m.yaml")
+    stats = tmp_path / "sim.json"
+    rc, out, sim_out = await fly_over_mavlink(
+        mission, "px4", 1, tmp_path / "log",
+        sim_args=("--loss", "0.2", "--seed", "5", "--stats-file", str(stats)),
+    )  # fmt: skip
+    assert rc == 0 and "PASSED" in out, f"{out}\n--- sim:\n{sim_out}"
+    assert "removal" not in out and "link_lost" not in out, out
+    counts = json.loads(stats.read_text())
+    assert 0.15 <= counts["tx_lost"] / (counts["tx_lost"] + counts["tx_datagrams"]) <= 0.25
+    assert 0.15 <= counts["rx_lost"] / (counts["rx_lost"] + counts["rx_datagrams"]) <= 0.25
