@@ -17,13 +17,12 @@ Three parts, one table (case, expected outcome, observed outcome, survived yes/n
   secret and credentials, in process, no broker): unsigned, forged, replayed, stale, retained,
   malformed, nested 100 000 deep, non-ASCII in the signature, over 256 kB. Observed: whether
   the command reached the station and the refusal.
-- **station**: the real-time cases that need processes, a broker or raw sockets, re-run from the
-  test suite (pytest, one node each): broker down mid-flight, SIGTERM, SIGKILL, rogue MAVLink
-  heartbeats and fake system ids, garbage CRTP datagrams, the TLS/ACL broker, and a mission over
-  MAVLink (``python -m sim mavlink --loss 0.2``) in real time.
+- **station**: real-time cases re-run from the test suite (pytest): broker down mid-flight,
+  SIGTERM, SIGKILL, rogue MAVLink heartbeats, garbage CRTP datagrams, the TLS/ACL broker; and
+  a mission over MAVLink with ``python -m sim mavlink --loss 0.2`` in real time (3 seeds).
 
-``--quick``: the formation switch only (no fault, gust, carry, kill, loss), every attack, and the
-station cases' first node each.
+``--quick``: the formation switch x no fault, gust, carry, kill, loss; every attack; the station
+cases' first node each and one MAVLink seed.
 """
 
 from __future__ import annotations
@@ -79,7 +78,7 @@ EXPECTED = {
     "slow": "separation kept; nobody else removed; the slowed UAV removed for deviation, or "
     "kept and the verdict fails only for its lag",
     "loss": "passes; no removal, no link loss; separation >= safety",
-    "disk_full": "the log degrades (one error); the flight lands and passes; no removal",
+    "disk_full": "the log degrades; the flight lands and passes; no removal",
 }
 EXPECTED |= {"loss_up": EXPECTED["loss"], "loss_down": EXPECTED["loss"]}
 LAG_REASONS = ("time window of phase", "formation not kept", "the landing of every UAV")
@@ -412,9 +411,6 @@ def run_attacks() -> list[Outcome]:
 # --- the station's real-time cases, re-run from the test suite ------------------------------
 
 STATION = [
-    ("navigation over MAVLink, 20 % of the datagrams lost each way (real time)",
-     "passes; no removal, no link loss",
-     ["tests/test_loss_mavlink.py::test_a_mission_over_mavlink_with_a_fifth_lost_each_way_passes"]),
     ("broker down mid-flight (stopped, restarted)", "the flight is unaffected; the bus reconnects",
      ["tests/test_daemon_service.py::test_broker_restart_mid_flight_leaves_the_flight_unaffected"]),
     ("SIGTERM to the station mid-flight", "the swarm lands; the log is closed; exit 0",
@@ -439,31 +435,36 @@ def run_station(quick: bool) -> list[Outcome]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for case, expected, nodes in STATION:
         start = time.perf_counter()
-        cmd = [sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider"]
+        cmd = [sys.executable, "-m", "pytest", "-rs", "-p", "no:cacheprovider"]
         proc = subprocess.run(
             [*cmd, *(nodes[:1] if quick else nodes)],
             cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False,
         )  # fmt: skip
         lines = [x for x in proc.stdout.strip().splitlines() if x.strip()]
-        last = lines[-1] if lines else proc.stderr.strip()[-120:]
+        last = lines[-1].strip("= ") if lines else proc.stderr.strip()[-120:]
         failed = [x for x in lines if x.startswith(("FAILED", "ERROR", "SKIPPED"))]
         what = "; ".join(failed)[:150] or last
-        observed = f"{', '.join(n.split('::')[0] for n in dict.fromkeys(nodes))}: {what}"
+        observed = f"{', '.join(dict.fromkeys(n.split('::')[0] for n in nodes))}: {what}"
         bad = proc.returncode != 0 or "skipped" in last
         out.append(Outcome(case, expected, observed, [what] if bad else [],
                            time.perf_counter() - start))  # fmt: skip
+    from tests.test_loss_mavlink import flight_summary, mavlink_loss_flight
+
+    for seed in [5] if quick else [5, 6, 7]:
+        with tempfile.TemporaryDirectory() as tmp:
+            rc, text, _ = asyncio.run(mavlink_loss_flight(Path(tmp), seed))
+        observed, problems = flight_summary(rc, text)
+        case = f"navigation over MAVLink (PX4), 20 % lost each way, real time, seed {seed}"
+        expected = "passes; no removal, no link loss; every failsafe set"
+        out.append(Outcome(case, expected, observed, problems))
     return out
 
 
 def print_table(rows: Sequence[Outcome], file: Any = None) -> None:
-    def cell(s: str) -> str:
-        return s.replace("|", "/")
-
-    print("| case | expected | observed | survived |", file=file)
-    print("|---|---|---|---|", file=file)
+    print("| case | expected | observed | survived |\n|---|---|---|---|", file=file)
     for o in rows:
         verdict = "yes" if o.survived else "NO: " + "; ".join(o.problems)
-        row = (cell(o.case), cell(o.expected), cell(o.observed), verdict)
+        row = [x.replace("|", "/") for x in (o.case, o.expected, o.observed, verdict)]
         print("| " + " | ".join(row) + " |", file=file)
 
 
