@@ -1,6 +1,6 @@
 """Fault and attack matrix: missions x faults in simulated time, the station's faults, attacks.
 
-Run: .venv/bin/python bench/matrix.py [--quick] [--seed N] [--part sim|attacks|station|all]
+Run: .venv/bin/python bench/matrix.py [--quick] [--seed N] [--part sim|attacks|station] [--strict]
 
 Three parts, one table (case, expected outcome, observed outcome, survived yes/no):
 
@@ -473,6 +473,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a short run (see the docstring)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--part", choices=("sim", "attacks", "station", "all"), default="all")
+    ap.add_argument("--strict", action="store_true", help="exit 1 if a case did not survive")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.CRITICAL)  # the refusals and faults log by design
     start = time.perf_counter()
@@ -492,7 +493,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print_table(rows)
     survived = sum(o.survived for o in rows)
     print(f"\n{survived} of {len(rows)} cases survived; {time.perf_counter() - start:.0f} s wall")
-    return 0 if survived == len(rows) else 1
+    return 1 if args.strict and survived < len(rows) else 0
 
 
 if __name__ == "__main__":

@@ -104,7 +104,8 @@ def flight_summary(rc: int, out: str) -> tuple[str, list[str]]:
     lines = out.splitlines()
     verdict = next((x.split(": ")[-1] for x in lines if x.startswith("mission ")), f"exit {rc}")
     notable = [x.split(": ", 1)[-1] for x in lines if " ERROR " in x or " WARNING " in x]
-    notable += [x.strip() for x in lines if "removal" in x or "link_lost" in x]
+    events = [" ".join(x.split()) for x in lines if x.startswith("[")]  # "[ 3.70 s] link_lost cf1"
+    notable += [x for x in events if "removal" in x or "link_lost" in x]
     ended = verdict if verdict.startswith("exit") else f"exit {rc}, {verdict}"
     problems = [] if rc == 0 and verdict == "PASSED" else [ended]
     problems += [x for x in notable if "removal" in x or "link_lost" in x or "not set" in x]
