@@ -49,8 +49,8 @@ def command_name(command: int) -> str:
 
 @dataclass(frozen=True, slots=True)
 class RetryPolicy:
-    timeout: float = 1.0  # s per attempt
-    retries: int = 3  # attempts after the first
+    timeout: float = 0.5  # s per attempt
+    retries: int = 7  # attempts after the first
     reject_pause: float = 0.25  # s before retrying a TEMPORARILY_REJECTED command
 
 
