@@ -63,7 +63,7 @@ def test_batched_swaps_match_recomputation(n: int) -> None:
         i, j = propose_swaps(state, rng, 25, 0.5)
         assert np.all(i != j)
         makespan, sumsq, new_i, new_j, _, _ = state.swap_costs(i, j)
-        hits, conflicts = state.swap_hits(i, j)
+        hits, conflicts, _ = state.swap_hits(i, j)
         for b in range(i.size):
             perm = state.perm.copy()
             perm[[i[b], j[b]]] = perm[[j[b], i[b]]]
@@ -266,3 +266,48 @@ def test_local_repair_keeps_exact_bookkeeping_in_a_crowded_plan() -> None:
     assert np.array_equal(fresh.hit, state.hit) and fresh.conflicts == state.conflicts
     assert state.conflicts == count_transition_conflicts(starts, slots[state.perm], 0.5)
     assert after == pytest.approx(energy.energy(fresh.makespan, fresh.sumsq, fresh.conflicts))
+
+
+def test_hot_levels_get_a_share_of_the_default_proposals() -> None:
+    # 1000 * 0.95^k > 300 for k = 0 .. 23 (ln 0.3 / ln 0.95 = 23.47): 24 hot levels of 135
+    counts = SAParams().level_proposals(100)
+    assert counts.tolist() == [200] * 24 + [800] * 111
+    assert SAParams(hot=1.0).level_proposals(100).tolist() == [800] * 135
+    assert SAParams(warm=2000.0).level_proposals(10).tolist() == [80] * 135  # no level above
+    assert SAParams(hot=0.01).level_proposals(10)[:24].tolist() == [1] * 24  # at least one
+    assert SAParams(iters=50).level_proposals(100).tolist() == [50] * 135  # iters: every level
+    for bad in ({"hot": 0.0}, {"hot": 1.5}, {"warm": -1.0}, {"warm": math.inf}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            SAParams(**bad)
+    starts, slots, _ = _crowd(12, 5)
+    full = assign(starts, slots, "fca-sa", safety=0.5, seed=1, stop_at_bound=False)
+    assert full.iterations == 24 * 24 + 111 * 96  # 8 n = 96 proposals, a quarter when hot
+
+
+def test_no_repair_after_an_exchange_above_warm(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[float] = []
+    original = Mover._chain_step
+
+    def spy(self: Mover, temperature: float, current: float) -> bool:
+        before = len(repairs)
+        out = original(self, temperature, current)
+        if len(repairs) > before:
+            calls.append(temperature)
+        return out
+
+    repairs: list[int] = []
+    repair = Mover._repair
+
+    def count(self: Mover, current: float, before: np.ndarray | None, passes: int = 2) -> float:
+        repairs.append(1)
+        return repair(self, current, before, passes)
+
+    monkeypatch.setattr(Mover, "_chain_step", spy)
+    monkeypatch.setattr(Mover, "_repair", count)
+    starts, slots, _ = _crowd(30, 9)
+    options = {"safety": 0.5, "seed": 2, "stop_at_bound": False, "polish": 0}
+    assign(starts, slots, "fca-sa", **options, warm=300.0)
+    assert calls and max(calls) <= 300.0  # exchanges were repaired, none while hot
+    calls.clear()
+    assign(starts, slots, "fca-sa", **options, warm=2000.0, hot=1.0)
+    assert max(calls) > 300.0  # the previous rule: repairs at every temperature

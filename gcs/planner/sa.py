@@ -108,6 +108,8 @@ class SAParams:
     stop_at_bound: bool = True  # fca-sa: stop at a plan that provably nothing beats
     repair: str = "all"  # after a cyclic exchange: every conflict, or "local" (its own)
     polish: int = 4  # greedy passes over every conflict once the makespan is at the bound
+    hot: float = 0.25  # share of the default proposals at the levels hotter than ``warm``
+    warm: float = 300.0  # above it: the share ``hot`` of the proposals, no repair after exchanges
 
     def __post_init__(self) -> None:
         for name in ("t0", "tf"):
@@ -136,6 +138,10 @@ class SAParams:
                 not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1
             ):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not _is_number(self.warm) or not math.isfinite(self.warm) or self.warm < 0:
+            raise ValueError(f"warm must be a non-negative finite number, got {self.warm!r}")
+        if not _is_number(self.hot) or not 0.0 < self.hot <= 1.0:
+            raise ValueError(f"hot must be in (0, 1], got {self.hot!r}")
         for name in ("focus", "chain"):
             value = getattr(self, name)
             if not _is_number(value) or not 0.0 <= value <= 1.0:
@@ -155,6 +161,16 @@ class SAParams:
 
     def proposals(self, n: int) -> int:
         return int(self.iters) if self.iters is not None else max(30, 8 * n)
+
+    def level_proposals(self, n: int) -> IntArray:
+        """Proposals of every level: ``iters`` if given, else ``proposals(n)`` and the share
+        ``hot`` of it (at least one) at the levels whose temperature is above ``warm``."""
+        temperatures = self.t0 * self.cooling ** np.arange(self.levels(), dtype=float)
+        full = self.proposals(n)
+        if self.iters is not None:
+            return np.full(temperatures.size, full, dtype=np.intp)
+        short = max(1, math.ceil(self.hot * full))
+        return np.where(temperatures > self.warm, short, full).astype(np.intp)
 
     def batch_size(self, n: int) -> int:
         """Proposals per step: ``batch``, or a level's proposals split in round(n / 12) steps
@@ -212,8 +228,9 @@ def anneal(
         return SAOutcome(
             state.perm.copy(), energy_of.fitness(state.makespan, state.conflicts), 0, 0
         )
-    mover = Mover(state, energy_of, rng, params.focus, params.chain, params.repair == "local")
-    proposals = params.proposals(n)
+    mover = Mover(
+        state, energy_of, rng, params.focus, params.chain, params.repair == "local", params.warm
+    )
     batch = params.batch_size(n)
     stall_limit = params.stall_limit(n)
     goal = energy_of.target_rank(target)
@@ -228,7 +245,8 @@ def anneal(
     energy = energy_now()
     levels = params.levels()
     temperatures = params.t0 * params.cooling ** np.arange(levels, dtype=float)
-    total = levels * proposals
+    ends = np.cumsum(params.level_proposals(n))  # proposal index at which each level ends
+    total = int(ends[-1])
     evaluated = perturbations = stall = 0
     done = goal is not None and best_key[0] <= goal
     level_perm, level_energy = state.perm.copy(), energy
@@ -250,7 +268,7 @@ def anneal(
     while evaluated < total and not done:
         # the next proposals of the schedule, possibly spanning level boundaries
         size = min(batch, total - evaluated)
-        level = (evaluated + np.arange(size)) // proposals
+        level = np.searchsorted(ends, evaluated + np.arange(size), side="right")
         first, last = int(level[0]), int(level[-1])
         evaluated += size
         stall += size
@@ -280,7 +298,7 @@ def anneal(
             level_perm, level_energy = state.perm.copy(), energy  # a fresh local search
             perturbations += 1
             stall = 0
-        if last > first or evaluated % proposals == 0:  # a level ended: go on from its best
+        if last > first or evaluated == ends[first]:  # a level ended: go on from its best
             if level_energy < energy:
                 state.move_to(level_perm)
                 mover.changed()

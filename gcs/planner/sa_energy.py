@@ -80,6 +80,7 @@ class Energy:
         self.log_soft = math.log1p(conflict_weight)
         self.tie = tie_weight
         self.n = n
+        self._plain = penalty == "additive" and not self.steer  # energy() without the general path
 
     def violations(self, makespan: float, conflicts: int) -> int:
         return self.fixed + conflicts + sum(1 for cap in self.limits if makespan > cap)
@@ -111,6 +112,9 @@ class Energy:
 
     def energy(self, makespan: float, sumsq: float, conflicts: int) -> float:
         """``energies`` of one plan (plain floats: the same value, computed without numpy)."""
+        if self._plain:  # the operations below with late = 0 (adding 0.0 changes no makespan)
+            fit = makespan + self.soft * conflicts
+            return self.scale * (fit + self.tie * math.sqrt(sumsq / self.n))
         late = sum(1 for cap in self.steer if makespan > cap)
         rms = math.sqrt(sumsq / self.n)
         if self.penalty == "additive":

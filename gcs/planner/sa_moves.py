@@ -86,17 +86,23 @@ def propose_swaps(
 
 def _disjoint(idx: IntArray, i: IntArray, j: IntArray, limit: int) -> IntArray:
     """The first ``limit`` candidates ``idx`` that share no UAV with an earlier one (in proposal
-    order): only such candidates could be applied together, so only they are evaluated exactly."""
+    order): only such candidates could be applied together, so only they are evaluated exactly.
+    The scan stops as soon as every UAV some candidate has first is taken (the repair passes
+    thousands of candidates, all of whose first UAVs are among a few conflicting ones)."""
     if idx.size <= 1:
         return idx
+    firsts = i[idx].tolist()
+    unseen = set(firsts)  # first UAVs not taken yet: none left, no later candidate can be kept
     seen: set[int] = set()
     keep: list[int] = []
-    for b, u, v in zip(idx.tolist(), i[idx].tolist(), j[idx].tolist(), strict=True):
+    for b, u, v in zip(idx.tolist(), firsts, j[idx].tolist(), strict=True):
         if u not in seen and v not in seen:
             seen.add(u)
             seen.add(v)
             keep.append(b)
-            if len(keep) == limit:
+            unseen.discard(u)
+            unseen.discard(v)
+            if len(keep) == limit or not unseen:
                 break
     return np.asarray(keep, dtype=np.intp)
 
@@ -138,6 +144,7 @@ class Mover:
         focus: float,
         chain: float,
         local_repair: bool = True,
+        warm: float = math.inf,
     ) -> None:
         self.state = state
         self.energy = energy
@@ -146,6 +153,7 @@ class Mover:
         self.chain = chain
         self._chain: tuple[int, Move | None] = (-1, None)
         self.local_repair = local_repair
+        self.warm = warm  # no repair after a cyclic exchange above this temperature
         self._both_new: BoolArray | None = None  # pairs between a step's candidates, both moved
         self.version = 0  # bumped whenever the state changes (the cyclic exchange is cached)
         self.trail: list[Trail] = []
@@ -206,7 +214,7 @@ class Mover:
             state.apply(rows, cols, hit)
             self._record(base, rows, cols, (after, state.makespan, state.sumsq, conflicts, 0))
             return True
-        if conflicts <= state.conflicts:
+        if conflicts <= state.conflicts or temperature > self.warm:
             return False
         # the exchange is good but for the conflicts it creates: uncross them, then judge both
         saved = state.snapshot()
@@ -298,11 +306,11 @@ class Mover:
         slots[0::2], slots[1::2] = state.perm[j], state.perm[i]
         hits: BoolArray | None = None
         shift = [0] * idx.size
+        self._both_new = None
         if state.checks:
-            hits, conflicts = state.swap_hits(i, j)
+            hits, conflicts, self._both_new = state.swap_hits(i, j, pairs=idx.size > 1)
             shift = (conflicts - state.conflicts).tolist()
         base = state.perm.copy()
-        self._both_new = None
         taken, values = self._sequential(
             uavs, slots, new_i, new_j, gain, shift, hits, slack, current, cap
         )
@@ -395,7 +403,8 @@ class Mover:
         candidate a is applied: pairs between their UAVs are both new, not new against old, and
         an old pair between them is removed only once."""
         state = self.state
-        self._both_new = state.pair_hits(uavs, slots, uavs, slots)
+        if self._both_new is None:
+            self._both_new = state.pair_hits(uavs, slots, uavs, slots)
         both_new = self._both_new.view(np.int8)
         one_new = hits[:, uavs].view(np.int8)  # row candidate new, column candidate old
         old = state.hit[uavs][:, uavs].view(np.int8)

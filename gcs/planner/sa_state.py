@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.planner.collision import closest_approach_xyz, too_close
+from gcs.planner.sa_cpa import Kernel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -43,6 +44,7 @@ class SAState:
         self.legs = np.stack([slots[None, :, c] - starts[:, None, c] for c in range(3)])
         self.gaps = np.stack([starts[:, None, c] - starts[None, :, c] for c in range(3)])
         self.flat_legs = self.legs.reshape(3, -1)
+        self.kernel = Kernel(safety)
         self.table: BoolArray | None = None
         if self.checks and self.n <= TABLE_MAX_N:
             self.table = self._table()
@@ -77,11 +79,26 @@ class SAState:
             return hits
         mine = self.flat_legs[:, rows * n + row_slots]  # (3, R)
         theirs = self.flat_legs[:, cols * n + col_slots]  # (3, C)
-        u = mine[:, :, None] - theirs[:, None, :]
+        u = self.kernel.scratch("u", (3, rows.size, cols.size))
+        np.subtract(mine[:, :, None], theirs[:, None, :], out=u)
         w0 = self.gaps.reshape(3, -1)[:, np.add.outer(rows * n, cols)]
-        _, d = closest_approach_xyz(list(w0), list(u))
-        hit = too_close(d, self.safety)
+        hit = self.kernel.hits(w0, u)
         hit &= np.not_equal.outer(rows, cols)
+        return hit
+
+    def rows_hits(self, rows: IntArray, row_slots: IntArray, perm: IntArray) -> BoolArray:
+        """``pair_hits`` of ``rows`` against every UAV, UAV k flying to ``perm[k]``."""
+        if self.table is not None:
+            return self.pair_hits(rows, row_slots, self.rows, perm)
+        n = self.n
+        mine = self.flat_legs[:, rows * n + row_slots]  # (3, R)
+        theirs = self.flat_legs[:, self.rows * n + perm]  # (3, n)
+        u = self.kernel.scratch("u", (3, rows.size, n))
+        np.subtract(mine[:, :, None], theirs[:, None, :], out=u)
+        w0 = self.kernel.scratch("w0", (3, rows.size, n))
+        np.take(self.gaps, rows, axis=1, out=w0)
+        hit = self.kernel.hits(w0, u)
+        hit[np.arange(rows.size), rows] = False
         return hit
 
     def set(self, perm: IntArray) -> None:
@@ -91,7 +108,7 @@ class SAState:
         self.makespan = float(self.times.max())
         self.sumsq = float(np.dot(self.times, self.times))
         if self.checks:
-            self.hit = self.pair_hits(self.rows, self.perm, self.rows, self.perm)
+            self.hit = self.rows_hits(self.rows, self.perm, self.perm)
             self.degree = self.hit.sum(axis=1)
             self.conflicts = int(self.degree.sum()) // 2
 
@@ -126,9 +143,14 @@ class SAState:
         best: FloatArray = np.where((i != top[0]) & (j != top[0]), v0, second)
         return best
 
-    def swap_hits(self, i: IntArray, j: IntArray) -> tuple[BoolArray, IntArray]:
+    def swap_hits(
+        self, i: IntArray, j: IntArray, pairs: bool = False
+    ) -> tuple[BoolArray, IntArray, BoolArray | None]:
         """Conflict rows of i[b] and j[b] after their swap, shape (2 B, n) (rows i0, j0, i1, ...),
-        and the conflict count after each swap."""
+        the conflict count after each swap, and with ``pairs`` (the UAVs must then be distinct)
+        the conflicts between the moved UAVs all on their new legs, shape (2 B, 2 B): what
+        ``pair_hits`` of the moved UAVs on their new slots gives, from the same kernel call
+        (None from the look-up table, where ``pair_hits`` costs a look-up)."""
         n, b = self.n, i.size
         rows = np.empty(2 * b, dtype=np.intp)
         rows[0::2], rows[1::2] = i, j
@@ -136,25 +158,37 @@ class SAState:
         partner[0::2], partner[1::2] = j, i
         mine = self.perm[partner]  # each row's new slot: its partner's
         at = np.arange(2 * b)
+        both: BoolArray | None = None
         if self.table is not None:
             base = (rows * n + mine) * (n * n)
             key = np.add.outer(base, self.rows * n + self.perm)
             key[at, partner] = base + partner * n + self.perm[rows]
-            hit = self.table[key]
+            hit = self.table[key]  # (``both`` is left to the caller: a look-up when needed)
         else:
             moved = self.flat_legs[:, rows * n + mine]  # (3, 2B)
             now = self.flat_legs[:, self.rows * n + self.perm]  # (3, n)
-            u = moved[:, :, None] - now[:, None, :]
+            width = n + 2 * b if pairs else n
+            u = self.kernel.scratch("u", (3, 2 * b, width))
+            np.subtract(moved[:, :, None], now[:, None, :], out=u[:, :, :n])
             u[:, at, partner] = moved - moved[:, at ^ 1]
-            w0 = self.gaps[:, rows]
-            _, d = closest_approach_xyz(list(w0), list(u))
-            hit = too_close(d, self.safety)
-            hit[at, rows] = False
+            w0 = self.kernel.scratch("w0", (3, 2 * b, width))
+            if pairs:
+                w0[:, :, :n] = self.gaps[:, rows]
+                np.subtract(moved[:, :, None], moved[:, None, :], out=u[:, :, n:])
+                w0[:, :, n:] = w0[:, :, rows]
+            else:
+                np.take(self.gaps, rows, axis=1, out=w0)
+            full = self.kernel.hits(w0, u)
+            full[at, rows] = False
+            hit = full[:, :n]
+            if pairs:
+                both = full[:, n:]
+                both[at, at] = False
         per_row = hit.sum(axis=1)
-        twice = hit[0::2].reshape(-1)[np.arange(b) * n + j]  # the pair (i, j) itself
+        twice = hit[2 * np.arange(b), j]  # the pair (i, j) itself
         now_count = per_row[0::2] + per_row[1::2] - twice
         involved = self.degree[i] + self.degree[j] - self.hit.reshape(-1)[i * n + j]
-        return hit, self.conflicts - involved + now_count
+        return hit, self.conflicts - involved + now_count, both
 
     # --- general moves (cyclic exchanges, jumps to a stored permutation) ---------------------
 
@@ -169,7 +203,7 @@ class SAState:
         conflict count after the move."""
         perm = self.perm.copy()
         perm[rows] = cols
-        hit = self.pair_hits(rows, cols, self.rows, perm)
+        hit = self.rows_hits(rows, cols, perm)
         return hit, self.conflicts - self.involved(rows) + self.pairs_of(rows, hit)
 
     def involved(self, rows: IntArray) -> int:
