@@ -15,8 +15,10 @@ timed alone: "(CPA count)" the exact conflict count of n UAVs, "(bottleneck core
 solver on the distance matrix, "lexicographic/nocheck" the solver without the conflict count.
 "auto (repair)" is ``auto`` on the instances whose lexicographic plan conflicts (count shown),
 "auto/old (repair)" the same with the previous FCA-SA as the repair. "fca-sa/prev" and
-"auto/prev (repair)" are the batched FCA-SA before its local repair and polish at the bound
-(``repair="all", polish=0``), column "x prev" the ratio to them on the same instances.
+"auto/prev (repair)" are the batched FCA-SA with the schedule before its short hot levels
+(``hot=1, warm=inf``: every level the full proposals, exchanges repaired at any temperature;
+seed for seed the runs of the previous version, on the current conflict kernel), column "x prev"
+the ratio to them on the same instances.
 """
 
 from __future__ import annotations
@@ -43,8 +45,8 @@ from gcs.planner.formations import formation_info, reference_points
 from gcs.planner.sa import SAParams
 
 EXACT = ("bottleneck", "hungarian", "lexicographic", "auto")
-# the batched FCA-SA before the local repair and the polish at the bound
-PREV: dict[str, object] = {"repair": "all", "polish": 0}
+# the batched FCA-SA before the short hot levels (the schedule of the previous version)
+PREV: dict[str, object] = {"hot": 1.0, "warm": math.inf}
 
 
 # --- instances -------------------------------------------------------------------------------

@@ -276,7 +276,8 @@ def test_hot_levels_get_a_share_of_the_default_proposals() -> None:
     assert SAParams(warm=2000.0).level_proposals(10).tolist() == [80] * 135  # no level above
     assert SAParams(hot=0.01).level_proposals(10)[:24].tolist() == [1] * 24  # at least one
     assert SAParams(iters=50).level_proposals(100).tolist() == [50] * 135  # iters: every level
-    for bad in ({"hot": 0.0}, {"hot": 1.5}, {"warm": -1.0}, {"warm": math.inf}):
+    assert SAParams(warm=math.inf).level_proposals(100).tolist() == [800] * 135
+    for bad in ({"hot": 0.0}, {"hot": 1.5}, {"warm": -1.0}, {"warm": math.nan}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             SAParams(**bad)
     starts, slots, _ = _crowd(12, 5)

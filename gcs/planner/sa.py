@@ -138,8 +138,8 @@ class SAParams:
                 not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1
             ):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not _is_number(self.warm) or not math.isfinite(self.warm) or self.warm < 0:
-            raise ValueError(f"warm must be a non-negative finite number, got {self.warm!r}")
+        if not _is_number(self.warm) or not self.warm >= 0:  # inf: no level is hot
+            raise ValueError(f"warm must be a non-negative number, got {self.warm!r}")
         if not _is_number(self.hot) or not 0.0 < self.hot <= 1.0:
             raise ValueError(f"hot must be in (0, 1], got {self.hot!r}")
         for name in ("focus", "chain"):
