@@ -269,17 +269,17 @@ class Mover:
             bad = np.flatnonzero(conflicting)
             if bad.size == 0:
                 break
-            i = np.repeat(bad, state.n)
-            j = np.tile(state.rows, bad.size)
-            cost = state.cost
-            # only swaps whose two new legs stay within the makespan can keep it
-            fits = (cost[i, state.perm[j]] <= state.makespan) & (
-                cost[j, state.perm[i]] <= state.makespan
-            )
-            keep = np.flatnonzero(fits & (i != j))
+            # swaps (bad[r], k), r-major: only those whose two new legs stay within the makespan
+            # can keep it (bad[r] takes k's slot, k takes bad[r]'s)
+            cost, perm, cap = state.cost, state.perm, state.makespan
+            fits = cost[bad][:, perm] <= cap
+            fits &= (cost[:, perm[bad]] <= cap).T
+            fits[np.arange(bad.size), bad] = False  # not with itself
+            keep = np.flatnonzero(fits)
             keep = keep[self.rng.permutation(keep.size)]
+            i, j = bad[keep // state.n], keep % state.n
             zero = np.zeros(keep.size)
-            if not self._try_swaps(i[keep], j[keep], zero, current, cap=state.makespan):
+            if not self._try_swaps(i, j, zero, current, cap=state.makespan):
                 break
             current = self.energy.energy(state.makespan, state.sumsq, state.conflicts)
         return current
