@@ -285,22 +285,21 @@ def test_hot_levels_get_a_share_of_the_default_proposals() -> None:
     assert full.iterations == 24 * 24 + 111 * 96  # 8 n = 96 proposals, a quarter when hot
 
 
-def test_no_repair_after_an_exchange_above_warm(monkeypatch: pytest.MonkeyPatch) -> None:
-    calls: list[float] = []
-    original = Mover._chain_step
+def test_no_repair_after_an_exchange_in_a_hot_crowded_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple[float, int]] = []  # (temperature, conflicting UAVs before) of each repair
+    original, repair = Mover._chain_step, Mover._repair
+    crowd: list[int] = []
 
     def spy(self: Mover, temperature: float, current: float) -> bool:
-        before = len(repairs)
+        crowd[:] = [int(np.count_nonzero(self.state.degree))]
+        calls = len(seen)
         out = original(self, temperature, current)
-        if len(repairs) > before:
-            calls.append(temperature)
+        if len(seen) > calls:
+            seen[calls:] = [(temperature, crowd[0])]
         return out
 
-    repairs: list[int] = []
-    repair = Mover._repair
-
     def count(self: Mover, current: float, before: np.ndarray | None, passes: int = 2) -> float:
-        repairs.append(1)
+        seen.append((0.0, 0))
         return repair(self, current, before, passes)
 
     monkeypatch.setattr(Mover, "_chain_step", spy)
@@ -308,7 +307,9 @@ def test_no_repair_after_an_exchange_above_warm(monkeypatch: pytest.MonkeyPatch)
     starts, slots, _ = _crowd(30, 9)
     options = {"safety": 0.5, "seed": 2, "stop_at_bound": False, "polish": 0}
     assign(starts, slots, "fca-sa", **options, warm=300.0)
-    assert calls and max(calls) <= 300.0  # exchanges were repaired, none while hot
-    calls.clear()
-    assign(starts, slots, "fca-sa", **options, warm=2000.0, hot=1.0)
-    assert max(calls) > 300.0  # the previous rule: repairs at every temperature
+    hot = [c for t, c in seen if t > 300.0]
+    assert seen and all(c <= 20 for c in hot)  # repairs, none while hot with > 20 conflicting
+    assert any(c > 20 for t, c in seen)  # crowded plans were repaired once cooler
+    seen.clear()
+    assign(starts, slots, "fca-sa", **options, warm=math.inf, hot=1.0)
+    assert any(t > 300.0 and c > 20 for t, c in seen)  # the previous rule: repaired always

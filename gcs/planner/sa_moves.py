@@ -153,7 +153,7 @@ class Mover:
         self.chain = chain
         self._chain: tuple[int, Move | None] = (-1, None)
         self.local_repair = local_repair
-        self.warm = warm  # no repair after a cyclic exchange above this temperature
+        self.warm = warm  # above it, no repair after an exchange in a crowded plan
         self._both_new: BoolArray | None = None  # pairs between a step's candidates, both moved
         self.version = 0  # bumped whenever the state changes (the cyclic exchange is cached)
         self.trail: list[Trail] = []
@@ -214,7 +214,9 @@ class Mover:
             state.apply(rows, cols, hit)
             self._record(base, rows, cols, (after, state.makespan, state.sumsq, conflicts, 0))
             return True
-        if conflicts <= state.conflicts or temperature > self.warm:
+        if conflicts <= state.conflicts or (
+            temperature > self.warm and np.count_nonzero(state.degree) > LOCAL_ABOVE
+        ):  # (a hot, crowded plan: the repair costs milliseconds and changes little)
             return False
         # the exchange is good but for the conflicts it creates: uncross them, then judge both
         saved = state.snapshot()
