@@ -270,13 +270,16 @@ def test_local_repair_keeps_exact_bookkeeping_in_a_crowded_plan() -> None:
 
 def test_hot_levels_get_a_share_of_the_default_proposals() -> None:
     # 1000 * 0.95^k > 300 for k = 0 .. 23 (ln 0.3 / ln 0.95 = 23.47): 24 hot levels of 135
-    counts = SAParams().level_proposals(100)
-    assert counts.tolist() == [200] * 24 + [800] * 111
-    assert SAParams(hot=1.0).level_proposals(100).tolist() == [800] * 135
-    assert SAParams(warm=2000.0).level_proposals(10).tolist() == [80] * 135  # no level above
-    assert SAParams(hot=0.01).level_proposals(10)[:24].tolist() == [1] * 24  # at least one
-    assert SAParams(iters=50).level_proposals(100).tolist() == [50] * 135  # iters: every level
-    assert SAParams(warm=math.inf).level_proposals(100).tolist() == [800] * 135
+    local = SAParams(repair="local")  # what assign runs for fca-sa with the additive penalty
+    assert local.level_proposals(100).tolist() == [200] * 24 + [800] * 111
+    assert SAParams().level_proposals(100).tolist() == [800] * 135  # repair="all": as before
+    assert SAParams(repair="local", hot=1.0).level_proposals(100).tolist() == [800] * 135
+    assert SAParams(hot=0.5, warm=300.0).level_proposals(10).tolist() == [40] * 24 + [80] * 111
+    assert local.warm_temperature() == 300.0 and SAParams().warm_temperature() == math.inf
+    assert SAParams(warm=2000.0, hot=0.5).level_proposals(10).tolist() == [80] * 135
+    assert SAParams(hot=0.01, warm=300.0).level_proposals(10)[:24].tolist() == [1] * 24
+    assert SAParams(repair="local", iters=50).level_proposals(100).tolist() == [50] * 135
+    assert SAParams(repair="local", warm=math.inf).level_proposals(100).tolist() == [800] * 135
     for bad in ({"hot": 0.0}, {"hot": 1.5}, {"warm": -1.0}, {"warm": math.nan}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             SAParams(**bad)

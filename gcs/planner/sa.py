@@ -40,6 +40,16 @@ taken literally is optimal on 1 of 30 instances at n = 10):
   non-critical legs are rewarded instead of a random walk on the plateau; among equal fitness
   the global best keeps the lower sum of squares.
 - Proposals per temperature default to ``max(30, 8 n)``, ``stall`` to 20 levels' worth.
+- Short hot levels. Above ``warm`` (T = 300: a move that lengthens the makespan by 30% is still
+  accepted with probability 1/e) the plan is a random walk (at n = 100: 1.4-1.7x the optimum's
+  makespan and 80-95 conflicting pairs), and those 24 of the 135 levels were 2/3 of the run's
+  time. They get the share ``hot`` (a quarter) of the default proposals (an explicit ``iters``
+  still sets every level), and there a cyclic exchange rejected for the conflicts it creates is
+  not repaired once more than 20 UAVs conflict (a repair in such a plan cost milliseconds and
+  undid little). ``hot=1, warm=inf`` is the previous schedule, seed for seed, and the default
+  unless ``repair="local"`` (``assign``'s ``fca-sa`` with the additive penalty): the short hot
+  levels cost the multiplicative form optima at n = 100 (15/20) and made ``auto``'s repair,
+  which starts from a near-optimal plan, 5x slower.
 
 Batches (``gcs.planner.sa_moves``): the schedule's proposals are evaluated ``batch`` at a time
 (default: a level's proposals in round(n / 12) steps, one to eight; a step may span levels, each
@@ -108,8 +118,8 @@ class SAParams:
     stop_at_bound: bool = True  # fca-sa: stop at a plan that provably nothing beats
     repair: str = "all"  # after a cyclic exchange: every conflict, or "local" (its own)
     polish: int = 4  # greedy passes over every conflict once the makespan is at the bound
-    hot: float = 0.25  # share of the default proposals at the levels hotter than ``warm``
-    warm: float = 300.0  # above it: the share ``hot`` of the proposals, no repair after exchanges
+    hot: float | None = None  # share of the default proposals at the levels hotter than warm
+    warm: float | None = None  # above it: the share hot, no exchange repair in a crowded plan
 
     def __post_init__(self) -> None:
         for name in ("t0", "tf"):
@@ -138,9 +148,9 @@ class SAParams:
                 not isinstance(value, int | np.integer) or isinstance(value, bool) or value < 1
             ):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not _is_number(self.warm) or not self.warm >= 0:  # inf: no level is hot
+        if self.warm is not None and (not _is_number(self.warm) or not self.warm >= 0):
             raise ValueError(f"warm must be a non-negative number, got {self.warm!r}")
-        if not _is_number(self.hot) or not 0.0 < self.hot <= 1.0:
+        if self.hot is not None and (not _is_number(self.hot) or not 0.0 < self.hot <= 1.0):
             raise ValueError(f"hot must be in (0, 1], got {self.hot!r}")
         for name in ("focus", "chain"):
             value = getattr(self, name)
@@ -162,6 +172,19 @@ class SAParams:
     def proposals(self, n: int) -> int:
         return int(self.iters) if self.iters is not None else max(30, 8 * n)
 
+    def hot_share(self) -> float:
+        """``hot``, or by default a quarter with ``repair="local"`` (``assign``'s ``fca-sa`` with
+        the additive penalty) and 1 (the previous schedule) otherwise."""
+        if self.hot is not None:
+            return float(self.hot)
+        return 0.25 if self.repair == "local" else 1.0
+
+    def warm_temperature(self) -> float:
+        """``warm``, or by default 300 with ``repair="local"`` and infinity otherwise."""
+        if self.warm is not None:
+            return float(self.warm)
+        return 300.0 if self.repair == "local" else math.inf
+
     def level_proposals(self, n: int) -> IntArray:
         """Proposals of every level: ``iters`` if given, else ``proposals(n)`` and the share
         ``hot`` of it (at least one) at the levels whose temperature is above ``warm``."""
@@ -169,8 +192,8 @@ class SAParams:
         full = self.proposals(n)
         if self.iters is not None:
             return np.full(temperatures.size, full, dtype=np.intp)
-        short = max(1, math.ceil(self.hot * full))
-        return np.where(temperatures > self.warm, short, full).astype(np.intp)
+        short = max(1, math.ceil(self.hot_share() * full))
+        return np.where(temperatures > self.warm_temperature(), short, full).astype(np.intp)
 
     def batch_size(self, n: int) -> int:
         """Proposals per step: ``batch``, or a level's proposals split in round(n / 12) steps
@@ -229,7 +252,13 @@ def anneal(
             state.perm.copy(), energy_of.fitness(state.makespan, state.conflicts), 0, 0
         )
     mover = Mover(
-        state, energy_of, rng, params.focus, params.chain, params.repair == "local", params.warm
+        state,
+        energy_of,
+        rng,
+        params.focus,
+        params.chain,
+        params.repair == "local",
+        params.warm_temperature(),
     )
     batch = params.batch_size(n)
     stall_limit = params.stall_limit(n)

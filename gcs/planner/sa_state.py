@@ -2,8 +2,9 @@
 
 The conflict matrix ``hit[i, k]`` (UAVs i and k come closer than the safety distance on the
 synchronised straight transition) is kept for the current permutation and updated for the rows a
-move changes. Separations come from ``gcs.planner.collision.closest_approach_xyz``, the kernel of
-the final conflict count, on the same coordinate differences, so the annealer's count agrees with
+move changes. Separations come from ``gcs.planner.sa_cpa.Kernel``, the operations of
+``gcs.planner.collision.closest_approach_xyz`` (the kernel of the final conflict count) in the same
+order on the same coordinate differences, so the annealer's count agrees with
 ``count_transition_conflicts`` to the last bit. Below ``TABLE_MAX_N`` UAVs every (UAV, slot) x
 (UAV, slot) separation is computed once up front (n^4 pairs) and a conflict row is a table look-up;
 above it rows are evaluated on demand.
