@@ -76,8 +76,8 @@ async def test_without_loss_nothing_is_dropped() -> None:
 
 
 KNOWN = {  # the MAVLink link's known failures under 20 % loss (gcs/links/mavlink)
-    "did not acknowledge": "an exchange not acknowledged in 4 attempts (RetryPolicy)",
-    "did not answer for parameter": "a failsafe parameter not set in 4 attempts (RetryPolicy)",
+    "did not acknowledge": "an exchange not acknowledged in 8 attempts (RetryPolicy)",
+    "did not answer for parameter": "a failsafe parameter not set in 8 attempts (RetryPolicy)",
     "left the offboard mode": "a vehicle fell out of offboard mode, reported as a link loss",
 }
 
@@ -115,10 +115,9 @@ def flight_summary(rc: int, out: str) -> tuple[str, list[str]]:
 async def test_a_mission_over_mavlink_with_a_fifth_lost_each_way(tmp_path: Path) -> None:
     """Expected of a ground station at 20 % loss each way: the mission passes with no removal
     and no link loss, every command and parameter retried until acknowledged. The MAVLink link
-    gives each exchange 4 attempts (1 s each): at 0.8 x 0.8 a success per attempt, one exchange
-    in 60 fails, and a flight makes dozens (failsafe parameters, stream rates, arming), so about
-    one flight in three fails to arm a vehicle or set its failsafes, or a vehicle drops out of
-    offboard mode. Those failures (KNOWN) are expected failures here; any other is not, and
+    gives each exchange 8 attempts (0.5 s each): at 0.8 x 0.8 a success per attempt, one
+    exchange in ~3500 fails (with 4 attempts of 1 s, one in 60: about one flight in three failed
+    to arm a vehicle or set its failsafes), and a vehicle may drop out of offboard mode. Those failures (KNOWN) are expected failures here; any other is not, and
     whatever happens, every vehicle ends on the ground."""
     rc, out, counts = await mavlink_loss_flight(tmp_path, seed=5)
     assert 0.15 <= counts["tx_lost"] / (counts["tx_lost"] + counts["tx_datagrams"]) <= 0.25
