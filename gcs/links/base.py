@@ -136,6 +136,12 @@ class Link(ABC):
 
     schemes: ClassVar[tuple[str, ...]] = ()
     simulated: ClassVar[bool] = False  # vehicles live in the adapter and take options.starts
+    # Whether an armed vehicle on the ground follows streamed setpoints (``send_setpoints``):
+    # then the runtime takes off into formation, arming and streaming each UAV's leg from its
+    # pad to its slot. False (the default): ``takeoff`` climbs vertically first, then the
+    # swarm forms in the air (for autopilots that only leave the ground on their take-off
+    # command).
+    takes_off_by_setpoints: ClassVar[bool] = False
 
     def __init__(self, uri: str, clock: Clock, options: LinkOptions | None = None) -> None:
         self.uri = uri

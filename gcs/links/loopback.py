@@ -103,6 +103,7 @@ class LoopbackLink(Link):
 
     schemes = ("sim",)
     simulated = True
+    takes_off_by_setpoints = True  # the simulated autopilot follows setpoints once armed
 
     @classmethod
     def declared_count(cls, uri: str) -> int | None:

@@ -162,14 +162,22 @@ class _Checker:
         return replace(f, center=(cx, cy))
 
     # -- kinematics ----------------------------------------------------------------------------
-    def leg(self, path: str, dist: float, where: str, lead: str = "") -> None:
-        """Refuse a straight leg of ``dist`` metres that the leg limit does not allow."""
-        limit = self.spec.timing.leg
+    def leg(
+        self, path: str, dist: float, where: str, lead: str = "", key: str = "leg"
+    ) -> None:
+        """Refuse a straight leg of ``dist`` metres that the limit ``timing.<key>`` (the leg
+        limit, or the take-off's) does not allow."""
+        limit = float(getattr(self.spec.timing, key))
+        what = (
+            "leg limit (timing.leg)"
+            if key == "leg"
+            else "take-off limit (timing.takeoff, from the pads to the formed swarm)"
+        )
         if self.kin.duration(dist) > limit + 1e-9:
             raise self.fail(
                 path,
                 f"{lead}is {_num(dist)} m {where}, more than the {_num(reach(self.kin, limit))} m "
-                f"that {_kin_text(self.kin)} allow within the {limit:g} s leg limit (timing.leg)",
+                f"that {_kin_text(self.kin)} allow within the {limit:g} s {what}",
             )
 
 
@@ -278,17 +286,21 @@ def _climb_and_land(c: _Checker) -> None:
 
 
 def _forming(c: _Checker, f: FormationSpec) -> None:
-    """Every UAV can reach some slot within the leg limit (a bound no assignment beats)."""
+    """Every UAV can reach some slot in time (a bound no assignment beats): from its pad within
+    the take-off limit when it takes off into formation, else from above its pad within the
+    leg limit."""
     spec = c.spec
     slots = reference_points(
         f.kind, spec.n, f.spacing, f.center or (0, 0), f.altitude, f.yaw, **f.kw
     )
+    direct = spec.takeoff_into_formation
     for i, u in enumerate(spec.fleet):
         p = np.array(u.start)
-        if spec.on_ground(float(p[2])):
+        if spec.on_ground(float(p[2])) and not direct:
             p[2] = f.altitude
         d = float(np.min(np.linalg.norm(slots - p, axis=1)))
-        c.leg(f"fleet[{i}].start", d, f"from the nearest slot of the {f.kind}", f"of {u.id} ")
+        where = f"from the nearest slot of the {f.kind}"
+        c.leg(f"fleet[{i}].start", d, where, f"of {u.id} ", "takeoff" if direct else "leg")
 
 
 def _navigation(c: _Checker, task: Navigation, f: FormationSpec) -> None:

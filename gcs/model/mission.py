@@ -286,6 +286,12 @@ class MissionSpec:
     name: str = ""
     description: str = ""
     source: str = "<inline>"
+    # How the swarm leaves the pads (not a file key: what the fleet's vehicles can do decides).
+    # True: each UAV flies from its pad straight into its slot, one 3-D leg streamed from the
+    # ground, judged from the pads to the formed swarm against timing.takeoff (the jury's
+    # take-off, paper 4.1). False: a vertical climb by the autopilot's take-off command
+    # (timing.takeoff), then forming (timing.leg), for vehicles that need that command.
+    takeoff_into_formation: bool = True
 
     @property
     def ids(self) -> tuple[str, ...]:

@@ -75,12 +75,17 @@ def build_program(spec: MissionSpec) -> list[Step]:
     f = spec.formation
     t = spec.timing
     task = spec.task
-    prog: list[Step] = [
-        TakeOff("takeoff"),
-        Form("form", target=f),
-        Hold("hold_start", t.first_hold),
-    ]
     home = f.center or spec.arena.center
+    first = f
+    if isinstance(task, TrajectoryTask):  # formed at the path's start
+        pts = path_points(task, task.center or home)
+        first = replace(f, center=(float(pts[0, 0]), float(pts[0, 1])))
+    prog: list[Step] = (
+        [TakeOff("takeoff", into=first)]
+        if spec.takeoff_into_formation
+        else [TakeOff("takeoff"), Form("form", target=first)]
+    )
+    prog.append(Hold("hold_start", t.first_hold))
     if isinstance(task, Navigation):
         hold = t.hold if task.hold is None else task.hold
         for k, (x, y, z) in enumerate(task.landmarks, start=1):
@@ -123,7 +128,6 @@ def build_program(spec: MissionSpec) -> list[Step]:
             prog += [Translate("return", home, f.altitude), Hold("hold_return", task.hold)]
     elif isinstance(task, TrajectoryTask):
         pts = path_points(task, task.center or home)
-        prog[1] = Form("form", target=replace(f, center=(float(pts[0, 0]), float(pts[0, 1]))))
         prog += [
             Follow(
                 "follow",
@@ -232,9 +236,15 @@ def replan(
     shape_after = shapes[p + 1] if p + 1 < len(shapes) else shape_before
     elapsed = t - phase.t0
     rest: list[Step] = []
-    if isinstance(current, TakeOff):
+    new_prog: list[Step]
+    if isinstance(current, TakeOff) and current.into is not None:
+        # a take-off into formation under way: from the live positions into the slots taken
+        ex.shape = shape_after.copy() if shape_after else None
+        new_prog = [_reform_step(spec, ex, member), *program[s + 1 :]]
+        new_prog = [st for st in new_prog if _still_applies(st, members)]
+    elif isinstance(current, TakeOff):
         ex.shape = None
-        new_prog: list[Step] = [TakeOff(current.name, resume=True), *program[s + 1 :]]
+        new_prog = [TakeOff(current.name, resume=True), *program[s + 1 :]]
     elif isinstance(current, Land):
         new_prog = [Land(current.name)]
     else:

@@ -38,9 +38,12 @@ class Step:
 @dataclass(frozen=True)
 class TakeOff(Step):
     """Vertical climb of the members on the ground; ``resume``: of every member below the
-    altitude (a take-off interrupted by a re-plan)."""
+    altitude (a take-off interrupted by a re-plan). ``into``: take off into this formation
+    instead, every member from where it is straight to its slot (one synchronised 3-D leg
+    within ``timing.takeoff``; the slots assigned by the mission's solver)."""
 
     resume: bool = False
+    into: FormationSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,9 @@ class Executor:
         self.shapes.append(self.shape.copy() if self.shape else None)
         t = self.spec.timing
         b = self.builder
-        if isinstance(st, TakeOff):
+        if isinstance(st, TakeOff) and st.into is not None:
+            self._takeoff_into(st, st.into, index)
+        elif isinstance(st, TakeOff):
             alt = self._altitude()
             low = [i for i in self.members() if b.pos[i, 2] < alt - 1e-6] if st.resume else None
             b.takeoff(alt, t.takeoff, st.name, uavs=low, ground=self.spec.arena.zmin)
@@ -201,6 +206,22 @@ class Executor:
         return self.spec.formation.altitude
 
     # -- formation changes ---------------------------------------------------------------------
+    def _takeoff_into(self, st: TakeOff, target: FormationSpec, index: int) -> None:
+        limit = self.spec.timing.takeoff
+        members = self.members()
+        shape, records = self._assign_one(st.name, target, members, index, limit)
+        self.shape = shape
+        self.assignments.extend(records)
+        self.builder.move(
+            self.goals(),
+            st.name,
+            limit,
+            kind="takeoff",
+            formation=shape.label,
+            assignment=self.mapping(),
+            uavs=members,
+        )
+
     def _form(self, st: Form, index: int) -> None:
         b = self.builder
         limit = self.spec.timing.leg
@@ -263,7 +284,10 @@ class Executor:
             starts.append(np.asarray(centre, dtype=float))
         return np.array(starts, dtype=float)
 
-    def _solve(self, starts: FloatArray, slots: FloatArray, index: int) -> AssignmentResult:
+    def _solve(
+        self, starts: FloatArray, slots: FloatArray, index: int, limit: float | None = None
+    ) -> AssignmentResult:
+        """The mission solver's assignment; ``limit``: the phase's time limit (timing.leg)."""
         s = self.spec
         try:
             return assign(
@@ -273,7 +297,7 @@ class Executor:
                 kinematics=s.kinematics,
                 safety=s.limits.safety,
                 seed=s.solver.seed + index + self.seed_offset,
-                time_limit=s.timing.leg,
+                time_limit=s.timing.leg if limit is None else limit,
                 arena=s.arena,
                 **dict(s.solver.options),
             )
@@ -281,11 +305,16 @@ class Executor:
             raise ValueError(f"solver options: {exc}") from None
 
     def _assign_one(
-        self, name: str, target: FormationSpec, members: Sequence[int], index: int
+        self,
+        name: str,
+        target: FormationSpec,
+        members: Sequence[int],
+        index: int,
+        limit: float | None = None,
     ) -> tuple[Shape, list[AssignmentRecord]]:
         slots, m = self._slots(target, len(members))
         starts = self._entity_starts(members, m)
-        res = self._solve(starts, slots, index)
+        res = self._solve(starts, slots, index, limit)
         holder = {i: int(res.perm[r]) for r, i in enumerate(members)}
         center = np.array([*self._center_of(target), target.altitude])
         spec = replace(target, center=None)

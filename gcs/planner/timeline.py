@@ -58,6 +58,11 @@ class Phase:
         return self.t1 - self.t0
 
     @property
+    def into_formation(self) -> bool:
+        """A take-off into formation: its UAVs fly from the pads straight to their slots."""
+        return self.kind == "takeoff" and self.formation is not None
+
+    @property
     def within_limit(self) -> bool:
         return self.limit is None or self.duration <= self.limit + 1e-9
 
@@ -314,15 +319,20 @@ class TimelineBuilder:
         kind: str = "transition",
         formation: str | None = None,
         assignment: Mapping[str, int] | None = None,
+        uavs: Sequence[int] | None = None,
     ) -> Phase:
-        """Synchronised straight transition of every member to ``goals`` (n, 3)."""
+        """Synchronised straight transition of every member to ``goals`` (n, 3); ``uavs``: the
+        phase's ``uavs`` (a take-off into formation names the UAVs it launches)."""
         t0 = self.t
         end = self.pos.copy()
         m = self.member
         end[m] = np.asarray(goals, dtype=float)[m]
         legs = np.linalg.norm(end - self.pos, axis=1)
         self._motion(end, float(legs.max()) if legs.size else 0.0)
-        return self._phase(name, kind, t0, limit, formation=formation, assignment=_dict(assignment))
+        extra = {} if uavs is None else {"uavs": self._ids_of(sorted(uavs))}
+        return self._phase(
+            name, kind, t0, limit, formation=formation, assignment=_dict(assignment), **extra
+        )
 
     def hold(
         self,

@@ -56,12 +56,15 @@ class PhaseHooks:
         )
         record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
         goal, _ = self.plan.sample(float(phase.t1))
-        vertical = phase.kind in ("takeoff", "land")
+        into = bool(getattr(phase, "into_formation", False))
+        vertical = phase.kind in ("takeoff", "land") and not into
         movers = self._phase_uavs(phase, tm) if vertical else None
         self.windows.open(record, goal, movers, vertical)
         if self._land_all_at is not None:
             return
-        if phase.kind == "takeoff":
+        if into:
+            self._takeoff_into(tm, phase)
+        elif phase.kind == "takeoff":
             self._takeoff_phase(tm, phase)
         elif phase.kind == "land":
             self._land_phase(tm, phase)
@@ -95,6 +98,20 @@ class PhaseHooks:
         st.launched[todo] = True
         st.stream_from[todo] = end
         self._takeoff(np.flatnonzero(todo), goal[:, 2], max(end - tm, 0.0), arm=not first)
+
+    def _takeoff_into(self: LoopCore, tm: float, phase: Any) -> None:
+        """A take-off into formation: arm the UAVs and stream the plan to them from the pads
+        (no take-off command: the setpoints lift them, straight towards their slots)."""
+        st = self._st
+        movers = self._phase_uavs(phase, tm)
+        todo = movers & (self._rows >= 0) & ~st.launched & ~st.passive
+        if not todo.any():
+            return
+        st.launched[todo] = True
+        st.stream_from[todo] = float(phase.t0)
+        group = [self.ids[i] for i in np.flatnonzero(todo)]
+        for link, uavs in self.fleet.by_link(group).items():
+            self._command(link.arm(uavs), f"arm {uavs}")
 
     def _takeoff(
         self: LoopCore,

@@ -60,10 +60,13 @@ class FlightReport:
     deviation_allowance: float | None = None
 
     def takeoff_into_formation(self) -> float | None:
-        """Seconds from the start of the first take-off to the first formation reached (the
-        ``form`` phase's goal), as the paper's jury counts take-off (section 4.1)."""
+        """Seconds from the start of the first take-off to the first formation reached, as the
+        paper's jury counts take-off (section 4.1): the take-off's own goal when it took off
+        into formation, else the ``form`` phase's (climb, then form)."""
         take = next((p for p in self.phases if p.kind == "takeoff"), None)
         form = next((p for p in self.phases if p.name == "form"), None)
+        if take is not None and form is None:
+            form = take  # took off into formation: one window, judged
         if take is None or form is None or form.reached is None:
             return None
         return form.reached - take.t0
@@ -131,10 +134,14 @@ class FlightReport:
             )
         jury = self.takeoff_into_formation()
         if jury is not None:
-            lines.append(
-                f"  jury take-off  pads to formed swarm {jury:.2f} s (paper 4.1 counts 3 s;"
-                " judged here as climb + form)"
+            climbed = any(p.name == "form" for p in self.phases)
+            how = (
+                "not judged: these vehicles climb on their take-off command, then form; judged"
+                " as the windows takeoff and form"
+                if climbed
+                else "judged as the window takeoff"
             )
+            lines.append(f"  jury take-off  pads to formed swarm {jury:.2f} s ({how})")
         for e in self.events:
             if e.kind in NOTABLE:
                 what = e.detail.get("reason") or e.detail.get("kind") or ""

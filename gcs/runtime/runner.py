@@ -24,6 +24,7 @@ import asyncio
 import contextlib
 import logging
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -119,8 +120,13 @@ class MissionRunner:
 
     async def prepare(self) -> None:
         """Plan from the live positions and open the log; MissionRefused with the reason."""
+        await wait_for_fleet(self.fleet, self.spec.ids, self.clock, self.wait_timeout)
+        links = self.fleet.by_link(self.spec.ids)
+        if self.spec.takeoff_into_formation and not all(
+            link.takes_off_by_setpoints for link in links
+        ):  # some vehicles leave the ground only on their take-off command: climb, then form
+            self.spec = replace(self.spec, takeoff_into_formation=False)
         spec = self.spec
-        await wait_for_fleet(self.fleet, spec.ids, self.clock, self.wait_timeout)
         live = live_starts(spec, self.fleet)
         plan = await self.clock.offload(checked_plan, self.planner, spec, live)
         self._check_limits(plan)
