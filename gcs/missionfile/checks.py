@@ -14,7 +14,6 @@ import numpy as np
 
 from gcs.missionfile.formation_keys import stacked_pair
 from gcs.missionfile.schema import Context, MissionError
-from gcs.model.kinematics import Kinematics
 from gcs.model.mission import (
     AddUav,
     FormationSpec,
@@ -36,22 +35,10 @@ from gcs.planner.paths import arc_peak_speed, cumulative_length
 from gcs.planner.sa import SAParams
 
 MAX_PIECES = 100_000  # straight pieces of one path or rotation (each is a trajectory segment)
-
-
-def reach(kin: Kinematics, seconds: float) -> float:
-    """Longest rest-to-rest straight leg that ``kin`` flies within ``seconds``."""
-    if kin.model == "constant":
-        return kin.v_max * seconds
-    ramp_time = kin.v_max / kin.a_max
-    if seconds >= 2 * ramp_time:
-        return kin.v_max * (seconds - ramp_time)
-    return kin.a_max * seconds**2 / 4.0
-
-
-def _kin_text(kin: Kinematics) -> str:
-    if kin.model == "constant":
-        return f"v_max {kin.v_max:g} m/s"
-    return f"v_max {kin.v_max:g} m/s and a_max {kin.a_max:g} m/s^2"
+LIMITS = {
+    "leg": "leg limit (timing.leg)",
+    "takeoff": "take-off limit (timing.takeoff, from the pads to the formed swarm)",
+}
 
 
 def _num(x: float) -> str:
@@ -162,22 +149,16 @@ class _Checker:
         return replace(f, center=(cx, cy))
 
     # -- kinematics ----------------------------------------------------------------------------
-    def leg(
-        self, path: str, dist: float, where: str, lead: str = "", key: str = "leg"
-    ) -> None:
+    def leg(self, path: str, dist: float, where: str, lead: str = "", key: str = "leg") -> None:
         """Refuse a straight leg of ``dist`` metres that the limit ``timing.<key>`` (the leg
         limit, or the take-off's) does not allow."""
         limit = float(getattr(self.spec.timing, key))
-        what = (
-            "leg limit (timing.leg)"
-            if key == "leg"
-            else "take-off limit (timing.takeoff, from the pads to the formed swarm)"
-        )
+        what = LIMITS[key]
         if self.kin.duration(dist) > limit + 1e-9:
             raise self.fail(
                 path,
-                f"{lead}is {_num(dist)} m {where}, more than the {_num(reach(self.kin, limit))} m "
-                f"that {_kin_text(self.kin)} allow within the {limit:g} s {what}",
+                f"{lead}is {_num(dist)} m {where}, more than the {_num(self.kin.reach(limit))} m "
+                f"that {self.kin.text} allow within the {limit:g} s {what}",
             )
 
 
@@ -270,7 +251,7 @@ def _climb_and_land(c: _Checker) -> None:
         if need > t.takeoff + 1e-9:
             raise c.fail(
                 "timing.takeoff",
-                f"{t.takeoff:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need "
+                f"{t.takeoff:g} s is shorter than the {_num(need)} s that {c.kin.text} need "
                 f"to climb {_num(max(climbs))} m to the formation altitude",
             )
     f = spec.formation
@@ -280,7 +261,7 @@ def _climb_and_land(c: _Checker) -> None:
     if need > t.landing + 1e-9:
         raise c.fail(
             "timing.landing",
-            f"{t.landing:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need to "
+            f"{t.landing:g} s is shorter than the {_num(need)} s that {c.kin.text} need to "
             f"descend {_num(drop)} m",
         )
 

@@ -59,6 +59,22 @@ class Kinematics:
             return 0.0
         return self.v_max**2 / self.a_max
 
+    @property
+    def text(self) -> str:
+        """The limits for a sentence: "v_max 1 m/s and a_max 1 m/s^2"."""
+        if self.model == "constant":
+            return f"v_max {self.v_max:g} m/s"
+        return f"v_max {self.v_max:g} m/s and a_max {self.a_max:g} m/s^2"
+
+    def reach(self, seconds: float) -> float:
+        """Longest rest-to-rest straight leg flown within ``seconds``."""
+        if self.model == "constant":
+            return self.v_max * seconds
+        ramp_time = self.v_max / self.a_max
+        if seconds >= 2 * ramp_time:
+            return self.v_max * (seconds - ramp_time)
+        return self.a_max * seconds**2 / 4.0
+
     @overload
     def duration(self, dist: float) -> float: ...
 

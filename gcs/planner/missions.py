@@ -1,17 +1,20 @@
 """Mission specs compiled into plans: ``plan(spec)`` and the run-time ``replan``.
 
 Each of the seven mission types becomes a program of steps (``gcs.planner.steps``), one phase
-per step, named as in paper Table 8:
+per step, named as in paper Table 8. The take-off goes into formation: every UAV flies from its
+pad straight to its slot. When the vehicles leave the ground only on their autopilot's take-off
+command (``MissionSpec.takeoff_into_formation`` False), "takeoff" is a vertical climb and a
+"form" phase follows it.
 
-- navigation: takeoff, form, hold_start, (leg_k, hold_k)..., return, hold_return, land
-- formation_switch: takeoff, form, hold_start, (switch_k, hold_k)..., land
-- remove_uav: takeoff, form, hold_start, remove (the UAV lands where it is), [reform], hold,
+- navigation: takeoff, hold_start, (leg_k, hold_k)..., return, hold_return, land
+- formation_switch: takeoff, hold_start, (switch_k, hold_k)..., land
+- remove_uav: takeoff, hold_start, remove (the UAV lands where it is), [reform], hold,
   land. Without a scheduled UAV the removal is left to run time (``replan``).
-- add_uav: takeoff, form, hold_start, join (the new UAV climbs), reform (n + 1), hold, land
-- rotation: takeoff, form, hold_start, to_point, hold_point, rotate, hold_rotated, land
-- split_merge: takeoff, form, hold_start, split (each group to its sub-formation at its
+- add_uav: takeoff, hold_start, join (the new UAV climbs), reform (n + 1), hold, land
+- rotation: takeoff, hold_start, to_point, hold_point, rotate, hold_rotated, land
+- split_merge: takeoff, hold_start, split (each group to its sub-formation at its
   intermediate point), hold_split, merge, hold_merged, [return, hold_return], land
-- trajectory: takeoff, form (at the path start), hold_start, follow, hold_end, land
+- trajectory: takeoff (into formation at the path start), hold_start, follow, hold_end, land
 
 ``replan(spec, plan, t, live, members)`` is the rest of the mission from time t: the members
 fly from their live positions back into the formation ("reform": their own slots when the

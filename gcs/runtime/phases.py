@@ -100,15 +100,19 @@ class PhaseHooks:
         self._takeoff(np.flatnonzero(todo), goal[:, 2], max(end - tm, 0.0), arm=not first)
 
     def _takeoff_into(self: LoopCore, tm: float, phase: Any) -> None:
-        """A take-off into formation: arm the UAVs and stream the plan to them from the pads
-        (no take-off command: the setpoints lift them, straight towards their slots)."""
+        """A take-off into formation: stream the plan to its UAVs from the pads (no take-off
+        command: the setpoints lift them, straight towards their slots). The first take-off's
+        UAVs were armed before the first tick; later ones are armed here."""
         st = self._st
         movers = self._phase_uavs(phase, tm)
         todo = movers & (self._rows >= 0) & ~st.launched & ~st.passive
         if not todo.any():
             return
+        first = not st.launched.any()
         st.launched[todo] = True
         st.stream_from[todo] = float(phase.t0)
+        if first:
+            return
         group = [self.ids[i] for i in np.flatnonzero(todo)]
         for link, uavs in self.fleet.by_link(group).items():
             self._command(link.arm(uavs), f"arm {uavs}")
