@@ -4,7 +4,7 @@ Run: .venv/bin/python bench/soak.py [--quick] [--missions N]
 
 The station (``gcs.station.daemon.serve``, in-process, no bus, no web console) runs on a
 ``SimClock``, so simulated time goes as fast as the CPU allows. Its one ``sim://`` fleet has 5
-vehicles that fly 40 s on a battery (``endurance=40``) and the default battery swap (a person
+vehicles that fly 35 s on a battery (``endurance=35``) and the default battery swap (a person
 puts a fresh pack in after 20 s on the ground). Each mission (take-off, pentagon, hold 3 s, one
 landmark, hold 2 s, land; about 11 s, a third of a battery) is started through the station's
 command path (``Station.commands.handle_command`` with a ``start`` Command) once the station is

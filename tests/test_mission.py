@@ -393,9 +393,11 @@ def test_a_descent_the_formation_switchs_3_s_cannot_hold_is_refused() -> None:
 
 
 def test_start_too_far_from_every_slot() -> None:
-    text = NAV + "timing: {leg: 0.5}\n"
+    # 2 s allow the 1 m climb (a = 1: 2 * sqrt(1 / 1)) and no more: every pad's slot is farther
+    text = NAV + "timing: {takeoff: 2.0}\n"
     err = refuse(text)
-    assert "fleet[" in str(err) and "nearest slot" in str(err)
+    assert_names(err, "fleet[0].start")
+    assert "nearest slot" in str(err) and "within the 2 s take-off limit" in str(err)
 
 
 def test_rotation_faster_than_v_max() -> None:

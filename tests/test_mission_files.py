@@ -9,7 +9,7 @@ import pytest
 
 from gcs.missionfile import MissionError, load_mission, parse_mission
 from gcs.model.mission import MISSION_TYPES
-from gcs.planner.formations import KINDS
+from gcs.planner.formations import KINDS, reference_points
 from gcs.planner.missions import plan
 from gcs.planner.timeline import PHASE_KINDS
 
@@ -60,9 +60,15 @@ def test_table6_reproduces_the_paper_scenario() -> None:
     assert spec.formation.kind == "pentagon" and spec.formation.spacing == 0.8
     assert spec.limits.model == "constant" and spec.limits.v_max == 5.0
     p = plan(spec)
-    # at 5 m/s the climb of 1 m takes 0.2 s and landing 0.2 s; the holds dominate (20 s each)
+    # at 5 m/s straight from the pads into the pentagon (the paper's take-off times differ per
+    # UAV with its distance), landing 1 m in 0.2 s; the holds dominate (20 s each)
     d = {ph.name: ph.duration for ph in p.phases}
-    assert d["takeoff"] == pytest.approx(0.2) and d["land"] == pytest.approx(0.2)
+    take = p.phases[0]
+    assert take.name == "takeoff" and take.assignment is not None
+    slots = reference_points("pentagon", 5, 0.8, spec.formation.placed, 1.0, 0.0)
+    goal = np.array([slots[take.assignment[u]] for u in spec.ids])
+    longest = float(np.max(np.linalg.norm(goal - spec.starts, axis=1)))
+    assert d["takeoff"] == pytest.approx(longest / 5.0) and d["land"] == pytest.approx(0.2)
     assert d["hold_start"] == pytest.approx(20.0) and d["hold_1"] == pytest.approx(20.0)
 
 

@@ -174,7 +174,9 @@ def test_points_file_relative_to_the_mission(tmp_path: Path, monkeypatch) -> Non
 
 def test_points_with_heights_fly_at_them(tmp_path: Path) -> None:
     csv = "0,1,0.5\n-1,0,0\n1,0,0\n0,-1,0.5\n-1,-1.5,0\n1,-1.5,0\n"
-    m = write(tmp_path, NAV, "{kind: points, file: shapes/kite.csv, center: [2, 2]}", csv)
+    # the top slot is 1.5 m up and 1.5 m from the nearest pad: 3.2 s into formation
+    task = NAV + "timing: {takeoff: 4}\n"
+    m = write(tmp_path, task, "{kind: points, file: shapes/kite.csv, center: [2, 2]}", csv)
     slots = held_slots(m.read_text(), str(m))
     assert (2.0, 3.0, 1.5) in slots and (2.0, 1.0, 1.5) in slots and (1.0, 2.0, 1.0) in slots
 

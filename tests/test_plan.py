@@ -3,12 +3,15 @@
 Common setup: three UAVs a, b, c and a line formation (points along y, spacing 1 m) centred at
 (1.75, 1.75) at 1 m: slots y = 0.75, 1.75, 2.75 at x = 1.75. The UAVs start on the ground
 0.5 m west of their slots, so with v = 1 m/s: take-off 1 m = 1 s, forming 0.5 m = 0.5 s,
-landing 1 s.
+landing 1 s. These hand cases climb first and then form (``takeoff_into_formation`` False, what
+vehicles that leave the ground on their take-off command fly); the default take-off into
+formation has its own cases in tests/test_takeoff_into_formation.py.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -29,8 +32,12 @@ fleet:
 LINE = "formation: {kind: line, spacing: 1.0, center: [1.75, 1.75]}\n"
 
 
+def climbing(spec: MissionSpec) -> MissionSpec:
+    return replace(spec, takeoff_into_formation=False)
+
+
 def mission(kind: str, body: str, fleet: str = FLEET3, extra: str = "") -> MissionSpec:
-    return parse_mission(f"type: {kind}\n{CONST}{fleet}{LINE}{extra}{body}")
+    return climbing(parse_mission(f"type: {kind}\n{CONST}{fleet}{LINE}{extra}{body}"))
 
 
 def durations(p: Plan) -> dict[str, float]:
@@ -80,7 +87,7 @@ def test_navigation_makespan_is_the_sum_of_the_stages() -> None:
 
 def test_navigation_with_the_trapezoid_model() -> None:
     text = f"type: navigation\n{FLEET3}{LINE}navigation: {{landmarks: [[2.25, 1.75]]}}\n"
-    p = plan(parse_mission(text))
+    p = plan(climbing(parse_mission(text)))
     d = durations(p)
     # v_max = a_max = 1: legs shorter than 1 m fly a triangle profile, T = 2 sqrt(d / a)
     assert d["takeoff"] == pytest.approx(2.0)
@@ -254,7 +261,7 @@ def test_smooth_rotation_starts_and_ends_slowly() -> None:
         f"type: rotation\n{FLEET3}{LINE}timing: {{first_hold: 3}}\n"
         "rotation: {point: [1.75, 1.75], angle: 90, duration: 5, mode: arc, hold: 3}\n"
     )
-    p = plan(parse_mission(text))
+    p = plan(climbing(parse_mission(text)))
     rot = p.phases[5]
     v_start = np.linalg.norm(p.sample(rot.t0 + 0.01)[1], axis=1).max()
     v_mid = np.linalg.norm(p.sample((rot.t0 + rot.t1) / 2)[1], axis=1).max()
@@ -334,7 +341,7 @@ def test_trajectory_polygon_hand_case_keeps_the_formation_rigid() -> None:
         "  speed: 0.5\n"
         "  hold: 2\n"
     )
-    p = plan(parse_mission(text))
+    p = plan(climbing(parse_mission(text)))
     d = durations(p)
     assert d["takeoff"] == 0.0 and d["form"] == pytest.approx(0.0, abs=1e-9)
     assert d["follow"] == pytest.approx(8.0)  # 4 m at 0.5 m/s

@@ -32,7 +32,7 @@ def test_json_document(capsys: pytest.CaptureFixture) -> None:
     assert all(a["solver"] == "bottleneck" for a in doc["assignments"])
     assert len(doc["uavs"]) == 10
     assert doc["makespan"] == pytest.approx(max(u["total"] for u in doc["uavs"]))
-    assert [p["name"] for p in doc["phases"]][:2] == ["takeoff", "form"]
+    assert [p["name"] for p in doc["phases"]][:2] == ["takeoff", "hold_start"]
     # exactly the schema documented in docs/missions.md
     assert set(doc) == {
         "mission", "type", "source", "solver", "makespan", "t0", "t_end", "feasible", "phases",

@@ -11,7 +11,7 @@ from gcs.missionfile import parse_mission
 from gcs.model.mission import MissionSpec
 from gcs.planner.missions import plan, replan
 from gcs.planner.timeline import Plan
-from tests.test_plan import FLEET3, LINE, mission, pos_at, rotation_plan
+from tests.test_plan import FLEET3, LINE, climbing, mission, pos_at, rotation_plan
 
 
 def nav_plan() -> Plan:
@@ -90,9 +90,11 @@ def test_a_start_override_under_another_uav_fails_the_separation_check() -> None
 
 
 def test_endurance_check() -> None:
-    spec = parse_mission(
-        f"type: navigation\nlimits: {{model: constant, endurance: 30}}\n{FLEET3}{LINE}"
-        "navigation: {landmarks: [[2.25, 1.75]]}\n"
+    spec = climbing(
+        parse_mission(
+            f"type: navigation\nlimits: {{model: constant, endurance: 30}}\n{FLEET3}{LINE}"
+            "navigation: {landmarks: [[2.25, 1.75]]}\n"
+        )
     )
     p = plan(spec)
     assert not p.checks.ok and not p.checks["endurance"].ok
@@ -206,7 +208,7 @@ def test_replan_of_a_star_without_one_uav_keeps_a_vacant_slot() -> None:
     spec = load_mission("missions/split_merge_star.yaml")
     spec = replace(spec, monitor=replace(spec.monitor, on_removal="reform"))
     p = plan(spec)
-    t = p.phases[2].t0 + 1.0  # holding the star
+    t = next(ph for ph in p.phases if ph.name == "hold_start").t0 + 1.0  # holding the star
     members = [u for u in p.uav_ids if u != "cf3"]
     q = replan(spec, p, t, live_of(p, t), members)
     assert q.checks.ok, q.checks.failed()

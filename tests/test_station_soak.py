@@ -1,7 +1,7 @@
 """A station flies mission after mission in simulated time: batteries are swapped on the ground.
 
 The station runs in-process without a bus on a ``SimClock`` with one ``sim://`` fleet whose
-vehicles fly 40 s on a battery; each mission takes about a third of it. Without battery swaps
+vehicles fly 35 s on a battery; each mission takes about a third of it. Without battery swaps
 the third start is refused for the battery; with them the station flies eight in a row, and its
 tasks, open files and threads do not grow from the third mission to the eighth.
 """

@@ -41,10 +41,10 @@ navigation:
 """
 
 
-# The soak: five UAVs that fly 40 s on a battery; each mission takes about a third of it.
+# The soak: five UAVs that fly 35 s on a battery; each mission takes about a third of it.
 SOAK_IDS = ["s1", "s2", "s3", "s4", "s5"]
 SOAK_STARTS = [[0.5, 0.5], [1.5, 0.5], [2.5, 0.5], [0.5, 2.5], [2.5, 2.5]]
-SOAK_ENDURANCE = 40.0
+SOAK_ENDURANCE = 35.0
 SOAK_MISSION = f"""\
 type: navigation
 name: soak
