@@ -138,7 +138,7 @@ async def test_estop_all_stops_the_mission_and_cuts_every_motor(tmp_path: Path) 
     async with running_station(config(tmp_path), SimClock()) as station:
         events = Events(station)
         assert (await command(station, "start", document=doc())).ok
-        await events.wait("phase_start", name="form")
+        await events.wait("phase_start", name="hold_start")  # every UAV in the air
         reply = await command(station, "estop")
         assert reply.ok and sorted(reply.detail["uavs"]) == sorted([*IDS, "s6"])
         end = await events.wait("mission_end")
