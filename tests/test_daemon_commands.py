@@ -163,7 +163,7 @@ fleet:
   - {{id: s3, start: [2.5, 0.5, 0.0]}}
   - {{id: s4, start: [0.5, 2.5, 0.0]}}
 formation: {{kind: square, spacing: 1.0, center: [1.75, 1.75]}}
-timing: {{first_hold: 3, hold: 3}}
+timing: {{takeoff: 3.5, first_hold: 3, hold: 3}}
 add_uav: {{id: s5, start: [{STARTS[4][0]}, {STARTS[4][1]}, 0.0], after: 3.0, hold: 3.0}}
 """
     async with running_station(config(tmp_path), SimClock()) as station:
@@ -200,8 +200,8 @@ async def test_failed_and_crashed_fleets_do_not_stop_the_others(tmp_path: Path) 
         assert sorted(status["connected"]) == sorted([*IDS, "s6"])
         refused = await command(station, "start", document=doc([*IDS[:4], "px4-9"]))
         assert not refused.ok and refused.reason == "UAV 'px4-9' of the mission is not connected"
-        # a 16.3 s mission on vehicles that fly 17 s: feasible, but no battery reserve is left
-        thirsty = await command(station, "start", document=doc(extra="limits: {endurance: 17}"))
+        # a 14.7 s mission on vehicles that fly 15.5 s: feasible, but no battery reserve is left
+        thirsty = await command(station, "start", document=doc(extra="limits: {endurance: 15.5}"))
         assert not thirsty.ok
         assert re.fullmatch(
             r"UAV 's1' has (100|9\d)% battery: the mission needs about 9\d% and 15% must remain",

@@ -88,7 +88,8 @@ async def test_broker_restart_mid_flight_leaves_the_flight_unaffected(tmp_path: 
         first, last = kinds.index("mission_start"), kinds.index("mission_end")
         expected = [(e.kind, round(e.t, 4)) for e in truth.seen[first : last + 1]]
         assert unique == expected
-        assert [k for k, _ in unique].count("phase_start") == 6
+        # takeoff (into formation), hold_start, leg_1, hold_1, land
+        assert [k for k, _ in unique].count("phase_start") == 5
     finally:
         broker.stop()
 

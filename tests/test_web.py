@@ -165,7 +165,8 @@ async def test_live_console_shows_the_flight_and_lands_it_with_the_right_secret(
         await events.wait("phase_start", name="hold_start")
         await page.until(
             "return [...document.querySelectorAll('#events li')]"
-            ".some(li => li.dataset.kind === 'phase_start' && li.textContent.includes('form'))",
+            ".some(li => li.dataset.kind === 'phase_start'"
+            " && li.textContent.includes('hold_start'))",
             10,
             "the phase_start event in the log",
         )
