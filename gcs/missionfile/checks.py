@@ -14,7 +14,6 @@ import numpy as np
 
 from gcs.missionfile.formation_keys import stacked_pair
 from gcs.missionfile.schema import Context, MissionError
-from gcs.model.kinematics import Kinematics
 from gcs.model.mission import (
     AddUav,
     FormationSpec,
@@ -36,22 +35,10 @@ from gcs.planner.paths import arc_peak_speed, cumulative_length
 from gcs.planner.sa import SAParams
 
 MAX_PIECES = 100_000  # straight pieces of one path or rotation (each is a trajectory segment)
-
-
-def reach(kin: Kinematics, seconds: float) -> float:
-    """Longest rest-to-rest straight leg that ``kin`` flies within ``seconds``."""
-    if kin.model == "constant":
-        return kin.v_max * seconds
-    ramp_time = kin.v_max / kin.a_max
-    if seconds >= 2 * ramp_time:
-        return kin.v_max * (seconds - ramp_time)
-    return kin.a_max * seconds**2 / 4.0
-
-
-def _kin_text(kin: Kinematics) -> str:
-    if kin.model == "constant":
-        return f"v_max {kin.v_max:g} m/s"
-    return f"v_max {kin.v_max:g} m/s and a_max {kin.a_max:g} m/s^2"
+LIMITS = {
+    "leg": "leg limit (timing.leg)",
+    "takeoff": "take-off limit (timing.takeoff, from the pads to the formed swarm)",
+}
 
 
 def _num(x: float) -> str:
@@ -162,14 +149,16 @@ class _Checker:
         return replace(f, center=(cx, cy))
 
     # -- kinematics ----------------------------------------------------------------------------
-    def leg(self, path: str, dist: float, where: str, lead: str = "") -> None:
-        """Refuse a straight leg of ``dist`` metres that the leg limit does not allow."""
-        limit = self.spec.timing.leg
+    def leg(self, path: str, dist: float, where: str, lead: str = "", key: str = "leg") -> None:
+        """Refuse a straight leg of ``dist`` metres that the limit ``timing.<key>`` (the leg
+        limit, or the take-off's) does not allow."""
+        limit = float(getattr(self.spec.timing, key))
+        what = LIMITS[key]
         if self.kin.duration(dist) > limit + 1e-9:
             raise self.fail(
                 path,
-                f"{lead}is {_num(dist)} m {where}, more than the {_num(reach(self.kin, limit))} m "
-                f"that {_kin_text(self.kin)} allow within the {limit:g} s leg limit (timing.leg)",
+                f"{lead}is {_num(dist)} m {where}, more than the {_num(self.kin.reach(limit))} m "
+                f"that {self.kin.text} allow within the {limit:g} s {what}",
             )
 
 
@@ -262,7 +251,7 @@ def _climb_and_land(c: _Checker) -> None:
         if need > t.takeoff + 1e-9:
             raise c.fail(
                 "timing.takeoff",
-                f"{t.takeoff:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need "
+                f"{t.takeoff:g} s is shorter than the {_num(need)} s that {c.kin.text} need "
                 f"to climb {_num(max(climbs))} m to the formation altitude",
             )
     f = spec.formation
@@ -272,23 +261,27 @@ def _climb_and_land(c: _Checker) -> None:
     if need > t.landing + 1e-9:
         raise c.fail(
             "timing.landing",
-            f"{t.landing:g} s is shorter than the {_num(need)} s that {_kin_text(c.kin)} need to "
+            f"{t.landing:g} s is shorter than the {_num(need)} s that {c.kin.text} need to "
             f"descend {_num(drop)} m",
         )
 
 
 def _forming(c: _Checker, f: FormationSpec) -> None:
-    """Every UAV can reach some slot within the leg limit (a bound no assignment beats)."""
+    """Every UAV can reach some slot in time (a bound no assignment beats): from its pad within
+    the take-off limit when it takes off into formation, else from above its pad within the
+    leg limit."""
     spec = c.spec
     slots = reference_points(
         f.kind, spec.n, f.spacing, f.center or (0, 0), f.altitude, f.yaw, **f.kw
     )
+    direct = spec.takeoff_into_formation
     for i, u in enumerate(spec.fleet):
         p = np.array(u.start)
-        if spec.on_ground(float(p[2])):
+        if spec.on_ground(float(p[2])) and not direct:
             p[2] = f.altitude
         d = float(np.min(np.linalg.norm(slots - p, axis=1)))
-        c.leg(f"fleet[{i}].start", d, f"from the nearest slot of the {f.kind}", f"of {u.id} ")
+        where = f"from the nearest slot of the {f.kind}"
+        c.leg(f"fleet[{i}].start", d, where, f"of {u.id} ", "takeoff" if direct else "leg")
 
 
 def _navigation(c: _Checker, task: Navigation, f: FormationSpec) -> None:

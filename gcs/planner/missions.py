@@ -1,17 +1,20 @@
 """Mission specs compiled into plans: ``plan(spec)`` and the run-time ``replan``.
 
 Each of the seven mission types becomes a program of steps (``gcs.planner.steps``), one phase
-per step, named as in paper Table 8:
+per step, named as in paper Table 8. The take-off goes into formation: every UAV flies from its
+pad straight to its slot. When the vehicles leave the ground only on their autopilot's take-off
+command (``MissionSpec.takeoff_into_formation`` False), "takeoff" is a vertical climb and a
+"form" phase follows it.
 
-- navigation: takeoff, form, hold_start, (leg_k, hold_k)..., return, hold_return, land
-- formation_switch: takeoff, form, hold_start, (switch_k, hold_k)..., land
-- remove_uav: takeoff, form, hold_start, remove (the UAV lands where it is), [reform], hold,
+- navigation: takeoff, hold_start, (leg_k, hold_k)..., return, hold_return, land
+- formation_switch: takeoff, hold_start, (switch_k, hold_k)..., land
+- remove_uav: takeoff, hold_start, remove (the UAV lands where it is), [reform], hold,
   land. Without a scheduled UAV the removal is left to run time (``replan``).
-- add_uav: takeoff, form, hold_start, join (the new UAV climbs), reform (n + 1), hold, land
-- rotation: takeoff, form, hold_start, to_point, hold_point, rotate, hold_rotated, land
-- split_merge: takeoff, form, hold_start, split (each group to its sub-formation at its
+- add_uav: takeoff, hold_start, join (the new UAV climbs), reform (n + 1), hold, land
+- rotation: takeoff, hold_start, to_point, hold_point, rotate, hold_rotated, land
+- split_merge: takeoff, hold_start, split (each group to its sub-formation at its
   intermediate point), hold_split, merge, hold_merged, [return, hold_return], land
-- trajectory: takeoff, form (at the path start), hold_start, follow, hold_end, land
+- trajectory: takeoff (into formation at the path start), hold_start, follow, hold_end, land
 
 ``replan(spec, plan, t, live, members)`` is the rest of the mission from time t: the members
 fly from their live positions back into the formation ("reform": their own slots when the
@@ -75,12 +78,17 @@ def build_program(spec: MissionSpec) -> list[Step]:
     f = spec.formation
     t = spec.timing
     task = spec.task
-    prog: list[Step] = [
-        TakeOff("takeoff"),
-        Form("form", target=f),
-        Hold("hold_start", t.first_hold),
-    ]
     home = f.center or spec.arena.center
+    first = f
+    if isinstance(task, TrajectoryTask):  # formed at the path's start
+        pts = path_points(task, task.center or home)
+        first = replace(f, center=(float(pts[0, 0]), float(pts[0, 1])))
+    prog: list[Step] = (
+        [TakeOff("takeoff", into=first)]
+        if spec.takeoff_into_formation
+        else [TakeOff("takeoff"), Form("form", target=first)]
+    )
+    prog.append(Hold("hold_start", t.first_hold))
     if isinstance(task, Navigation):
         hold = t.hold if task.hold is None else task.hold
         for k, (x, y, z) in enumerate(task.landmarks, start=1):
@@ -123,7 +131,6 @@ def build_program(spec: MissionSpec) -> list[Step]:
             prog += [Translate("return", home, f.altitude), Hold("hold_return", task.hold)]
     elif isinstance(task, TrajectoryTask):
         pts = path_points(task, task.center or home)
-        prog[1] = Form("form", target=replace(f, center=(float(pts[0, 0]), float(pts[0, 1]))))
         prog += [
             Follow(
                 "follow",
@@ -232,9 +239,15 @@ def replan(
     shape_after = shapes[p + 1] if p + 1 < len(shapes) else shape_before
     elapsed = t - phase.t0
     rest: list[Step] = []
-    if isinstance(current, TakeOff):
+    new_prog: list[Step]
+    if isinstance(current, TakeOff) and current.into is not None:
+        # a take-off into formation under way: from the live positions into the slots taken
+        ex.shape = shape_after.copy() if shape_after else None
+        new_prog = [_reform_step(spec, ex, member), *program[s + 1 :]]
+        new_prog = [st for st in new_prog if _still_applies(st, members)]
+    elif isinstance(current, TakeOff):
         ex.shape = None
-        new_prog: list[Step] = [TakeOff(current.name, resume=True), *program[s + 1 :]]
+        new_prog = [TakeOff(current.name, resume=True), *program[s + 1 :]]
     elif isinstance(current, Land):
         new_prog = [Land(current.name)]
     else:
