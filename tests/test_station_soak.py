@@ -76,8 +76,6 @@ async def test_battery_swaps_let_the_station_fly_mission_after_mission(tmp_path:
         # the station keeps its newest three flight logs (missions 6-8), nothing else touched
         kept = sorted(p.name for p in logs.iterdir())
         assert len(kept) == 4 and "notes.txt" in kept, kept
-        assert set(flown[-3:]) == {
-            str(logs / k) for k in kept if k != "notes.txt"
-        }
+        assert set(flown[-3:]) == {str(logs / k) for k in kept if k != "notes.txt"}
         tasks, fds, threads = (b - a for a, b in zip(seen[3], seen[8], strict=True))
         assert tasks <= 0 and fds <= 0 and threads <= 0, (seen[3], seen[8])

@@ -430,7 +430,6 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
 COMMAND_KEYS = ("command_secret", "command_secret_file", "insecure")
 
 
-
 def _command_policy(
     station: Mapping[str, Any], mqtt_raw: Any, base_dir: Path
 ) -> tuple[str | None, bool, MqttConfig | None]:
