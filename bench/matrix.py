@@ -55,6 +55,7 @@ from gcs.model.mission import MissionSpec  # noqa: E402
 from gcs.planner import missions as planner  # noqa: E402
 from gcs.runtime.recorder import load_log  # noqa: E402
 from gcs.runtime.runner import MissionRunner, fly  # noqa: E402
+from tests.support.faults import near_pair  # noqa: E402
 
 MISSIONS = {
     "navigation": "navigation_pentagon.yaml",
@@ -137,13 +138,7 @@ def _fault(spec: MissionSpec, kind: str, rng: np.random.Generator) -> Fault | No
         k = int(np.argmax(np.linalg.norm(pos1 - pos0, axis=1)))  # the one the leg moves most
         dur = round(min(float(leg.t1 - leg.t0) + 2.0, 6.0), 2)
         return Fault(round(float(leg.t0), 2), ids[k], "slow", speed=SLOW_SPEED, duration=dur)
-    hold = next(p for p in plan.phases if p.kind == "hold" and p.t1 - p.t0 >= 3.0)
-    at = round(float(hold.t0) + 1.0 + float(rng.uniform(0.0, 1.0)), 2)
-    pos, _ = plan.sample(at)
-    k = int(rng.integers(len(ids)))
-    d = np.linalg.norm(pos - pos[k], axis=1)
-    d[k] = np.inf
-    toward = (pos[int(np.argmin(d))] - pos[k]) / float(d.min())
+    at, k, toward, pos = near_pair(plan, rng)
     if kind in GUSTS:
         lo, hi, shortest, longest = GUSTS[kind]
         acc = toward * float(rng.uniform(lo, hi))

@@ -8,6 +8,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import AsyncIterator
 from pathlib import Path
 
 import aiomqtt
@@ -42,11 +43,23 @@ async def run_cli(*args: str, env: dict[str, str] | None = None) -> tuple[int, s
     return proc.returncode, out.decode(), err.decode()
 
 
-async def test_send_and_status_talk_to_a_running_station(broker: Broker) -> None:
-    bus = Bus(MqttConfig(host="127.0.0.1", port=broker.port, insecure=True), "cli1", Handler())
+@contextlib.asynccontextmanager
+async def serving(cfg: MqttConfig, station: str) -> AsyncIterator[Bus]:
+    """A station's bus (answering with ``Handler``) running and connected; cancelled after."""
+    bus = Bus(cfg, station, Handler())
     task = asyncio.create_task(bus.run())
     try:
         await asyncio.wait_for(bus.connected.wait(), 10)
+        yield bus
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+async def test_send_and_status_talk_to_a_running_station(broker: Broker) -> None:
+    cfg = MqttConfig(host="127.0.0.1", port=broker.port, insecure=True)
+    async with serving(cfg, "cli1") as bus:
         bus.set_status(mode="idle", uavs=["cf1"])
         conn = ("--broker", broker.url, "--station", "cli1", "--timeout", "20")
         rc, out, _ = await run_cli("send", "land", *conn)
@@ -65,10 +78,6 @@ async def test_send_and_status_talk_to_a_running_station(broker: Broker) -> None
         # the station never flew (no retained mission): the answer comes once the status is
         # in, not after the 20 s --timeout
         assert time.monotonic() - t0 < 10.0
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
     rc, out, _ = await run_cli("status", "--broker", broker.url, "--station", "cli1")
     assert rc == 1 and "offline" in out  # the station said goodbye
 
@@ -96,10 +105,7 @@ async def test_send_signs_with_a_secret_file_or_the_environment(
 ) -> None:
     secret = "the-signing-secret-of-cli2"
     cfg = MqttConfig(host="127.0.0.1", port=broker.port, command_secret=secret, insecure=True)
-    bus = Bus(cfg, "cli2", Handler())
-    task = asyncio.create_task(bus.run())
-    try:
-        await asyncio.wait_for(bus.connected.wait(), 10)
+    async with serving(cfg, "cli2") as bus:
         conn = ("--broker", broker.url, "--station", "cli2", "--timeout", "20")
         secret_file = tmp_path / "secret"
         secret_file.write_text(secret + "\n")
@@ -120,10 +126,6 @@ async def test_send_signs_with_a_secret_file_or_the_environment(
         short.write_text("abc")
         rc, _, err = await run_cli("send", "land", *quick, "--secret-file", str(short))
         assert rc == 2 and "--secret-file must be at least 16 bytes" in err
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
 
 
 async def test_status_tells_the_stations_own_from_a_forged_retained_status(
@@ -131,14 +133,11 @@ async def test_status_tells_the_stations_own_from_a_forged_retained_status(
 ) -> None:
     secret = "the-signing-secret-of-cli3"
     cfg = MqttConfig(host="127.0.0.1", port=broker.port, command_secret=secret, insecure=True)
-    bus = Bus(cfg, "cli3", Handler())
-    task = asyncio.create_task(bus.run())
     secret_file = tmp_path / "secret"
     secret_file.write_text(secret + "\n")
     conn = ("--broker", broker.url, "--station", "cli3", "--timeout", "20")
     checked = (*conn, "--secret-file", str(secret_file))
-    try:
-        await asyncio.wait_for(bus.connected.wait(), 10)
+    async with serving(cfg, "cli3") as bus:
         bus.set_status(mode="idle")
         rc, out, _ = await run_cli("status", *checked)
         assert rc == 0 and "signed by the station (status verified" in out, out
@@ -146,10 +145,6 @@ async def test_status_tells_the_stations_own_from_a_forged_retained_status(
         assert rc == 0 and json.loads(out)["signature"] == {"status": "verified"}
         rc, out, _ = await run_cli("status", *conn)  # no secret: said, not judged
         assert rc == 0 and "status not verified: give --secret-file" in out, out
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
     rc, out, _ = await run_cli("status", *checked)  # the goodbye is sealed too
     assert rc == 1 and "offline" in out and "signed by the station" in out, out
     # anybody who may publish on the topic writes a retained "online" status
@@ -173,30 +168,29 @@ async def test_the_broker_password_comes_from_a_file_or_the_environment_never_th
         host="127.0.0.1", port=broker.port, username="station", password="station-pw-123",
         insecure=True,
     )  # fmt: skip
-    bus = Bus(cfg, "cli3", Handler())
-    task = asyncio.create_task(bus.run())
     try:
-        await asyncio.wait_for(bus.connected.wait(), 10)
-        bus.set_status(mode="idle", uavs=[])
-        conn = ("--broker", broker.url, "--station", "cli3", "--timeout", "5")
-        as_console = (*conn, "--username", "console")
-        good, bad = tmp_path / "pw", tmp_path / "wrong"
-        good.write_text("console-pw-456\n")
-        bad.write_text("guess\n")
-        rc, out, err = await run_cli("status", "--json", *as_console, "--password-file", str(good))
-        assert rc == 0 and json.loads(out)["status"]["mode"] == "idle", err
-        rc, out, _ = await run_cli(
-            "status", "--json", *as_console, env={"GCS_MQTT_PASSWORD": "console-pw-456"}
-        )
-        assert rc == 0 and json.loads(out)["status"]["mode"] == "idle"
-        rc, _, err = await run_cli("status", *as_console, "--password-file", str(bad))
-        assert rc == 2 and err.count("\n") == 1 and "broker" in err
-        rc, _, err = await run_cli("status", *as_console, "--password", "console-pw-456")
-        assert rc == 2 and "--password is not taken" in err and "--password-file" in err
-        rc, _, err = await run_cli("status", *as_console, "--password-file", str(tmp_path / "no"))
-        assert rc == 2 and "--password-file cannot be read" in err
+        async with serving(cfg, "cli3") as bus:
+            bus.set_status(mode="idle", uavs=[])
+            conn = ("--broker", broker.url, "--station", "cli3", "--timeout", "5")
+            as_console = (*conn, "--username", "console")
+            good, bad = tmp_path / "pw", tmp_path / "wrong"
+            good.write_text("console-pw-456\n")
+            bad.write_text("guess\n")
+            rc, out, err = await run_cli(
+                "status", "--json", *as_console, "--password-file", str(good)
+            )
+            assert rc == 0 and json.loads(out)["status"]["mode"] == "idle", err
+            rc, out, _ = await run_cli(
+                "status", "--json", *as_console, env={"GCS_MQTT_PASSWORD": "console-pw-456"}
+            )
+            assert rc == 0 and json.loads(out)["status"]["mode"] == "idle"
+            rc, _, err = await run_cli("status", *as_console, "--password-file", str(bad))
+            assert rc == 2 and err.count("\n") == 1 and "broker" in err
+            rc, _, err = await run_cli("status", *as_console, "--password", "console-pw-456")
+            assert rc == 2 and "--password is not taken" in err and "--password-file" in err
+            rc, _, err = await run_cli(
+                "status", *as_console, "--password-file", str(tmp_path / "no")
+            )
+            assert rc == 2 and "--password-file cannot be read" in err
     finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
         broker.stop()

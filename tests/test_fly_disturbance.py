@@ -18,6 +18,7 @@ from gcs.model.faults import Fault
 from gcs.planner import missions as planner
 from gcs.runtime.recorder import load_log
 from gcs.runtime.runner import fly
+from tests.support.faults import near_pair
 
 ROOT = Path(__file__).resolve().parent.parent
 TYPES = {
@@ -32,16 +33,9 @@ TYPES = {
 def toward_neighbour(spec: Any, seed: int) -> tuple[float, str, np.ndarray, np.ndarray]:
     """A time inside the first long hold, a UAV, the unit vector to its nearest neighbour and
     its planned position, all drawn from the seed."""
-    rng = np.random.default_rng(seed)
     plan = planner.plan(spec)
-    hold = next(p for p in plan.phases if p.kind == "hold" and p.t1 - p.t0 >= 3.0)
-    at = round(float(hold.t0) + 1.0 + float(rng.uniform(0.0, 1.0)), 2)
-    pos, _ = plan.sample(at)
-    k = int(rng.integers(len(pos)))
-    d = np.linalg.norm(pos - pos[k], axis=1)
-    d[k] = np.inf
-    j = int(np.argmin(d))
-    return at, list(plan.uav_ids)[k], (pos[j] - pos[k]) / d[j], pos[k]
+    at, k, unit, pos = near_pair(plan, np.random.default_rng(seed))
+    return at, list(plan.uav_ids)[k], unit, pos[k]
 
 
 async def flown(
