@@ -115,6 +115,11 @@ async def test_every_mission_type_flies_to_completion_over_crtp(
     assert c["setpoints"] > 100  # the control loop streamed setpoints
     assert np.all(server.world.pos[:, 2] < 0.05)  # everyone landed
     assert not report.events_of("link_lost")
+    # the Crazyflies took off into formation: low-level setpoints lifted them from the pads
+    take = next(p for p in report.phases if p.name == "takeoff")
+    assert take.met is True and not any(p.name == "form" for p in report.phases)
+    jury = report.takeoff_into_formation()
+    assert jury is not None and jury <= spec.timing.takeoff
 
 
 async def test_a_vehicle_killed_mid_flight_is_reported_lost_and_the_rest_hold(

@@ -232,6 +232,37 @@ async def test_streamed_setpoints_move_the_vehicles(
         await link.close()
 
 
+async def test_setpoints_lift_a_crazyflie_from_its_pad_only_once_armed(
+    fast: CrazyflieSimServer, tmp_path: Path
+) -> None:
+    server = fast
+    link = make_link(server, tmp_path, "")
+    await link.connect(Sink())
+    ids = link.vehicles()
+    assert link.takes_off_by_setpoints  # the runtime takes off into formation over it
+    assert not make_link(server, tmp_path, "?mode=hl").takes_off_by_setpoints
+    pads = server.positions().copy()
+    try:
+
+        def up(z: float) -> list[Setpoint]:
+            return [Setpoint(u, (pads[k, 0], pads[k, 1], z)) for k, u in enumerate(ids)]
+
+        link.send_setpoints(up(0.5))  # not armed: not ours to lift
+        assert link.ignored_setpoints == len(ids)
+        await sim_sleep(server, 0.5)
+        assert np.all(server.positions()[:, 2] < 0.02)
+        await link.arm(ids)
+        for step in range(40):  # 2 s at 20 Hz, rising to 0.8 m
+            link.send_setpoints(up(min(0.02 * step, 0.8)))
+            await sim_sleep(server, 0.05)
+        await until(lambda: bool(np.all(server.positions()[:, 2] > 0.7)), "lifted by setpoints")
+        assert link.ignored_setpoints == len(ids)
+        await link.land(ids, 1.0)
+        await until(lambda: bool(np.all(server.positions()[:, 2] < 0.02)), "landing")
+    finally:
+        await link.close()
+
+
 async def test_hl_mode_turns_references_into_go_to_waypoints(
     fast: CrazyflieSimServer, tmp_path: Path
 ) -> None:

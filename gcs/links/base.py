@@ -141,7 +141,7 @@ class Link(ABC):
     # pad to its slot. False (the default): ``takeoff`` climbs vertically first, then the
     # swarm forms in the air (for autopilots that only leave the ground on their take-off
     # command).
-    takes_off_by_setpoints: ClassVar[bool] = False
+    takes_off_by_setpoints: bool = False
 
     def __init__(self, uri: str, clock: Clock, options: LinkOptions | None = None) -> None:
         self.uri = uri

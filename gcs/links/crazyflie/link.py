@@ -87,6 +87,9 @@ class CrazyflieLink(LinkCounters, Link):
         if not 0.4 <= self.rate <= 100.0:
             raise ValueError(f"{uri}: telemetry rate must be 0.4..100 Hz, got {self.rate:g}")
         self.mode: str = settings.get("mode", "stream")
+        # the firmware follows low-level setpoints from the pads once armed; the high-level
+        # commander's go_to does not lift a landed Crazyflie
+        self.takes_off_by_setpoints = self.mode != "hl"
         self.setpoint_kind: str = settings.get("setpoint", "full")
         self.lost_after: float = settings.get("lost", opts.lost_after)
         self.connect_timeout: float = settings.get("timeout", opts.connect_timeout)
@@ -324,6 +327,10 @@ class CrazyflieLink(LinkCounters, Link):
         await self._await_bits(
             ids, lambda b: bool(b & ((1 << BIT_ARMED) | (1 << BIT_FLYING))), "did not arm"
         )
+        for uav in ids:  # armed on the ground: streamed setpoints may lift it now
+            v = self._vehicles.get(uav)
+            if v is not None and v.phase in ("idle", "landed"):
+                v.phase = "armed"
 
     async def takeoff(self, ids: Sequence[str], altitude: float, duration: float) -> None:
         if not (math.isfinite(altitude) and altitude > 0):
@@ -431,10 +438,11 @@ class CrazyflieLink(LinkCounters, Link):
         if v is None or worker is None or session is None or not v.present:
             self.ignored_setpoints += 1
             return
-        if v.phase not in ("takeoff", "flying"):
-            self.ignored_setpoints += 1  # on the ground, landing or stopped: not ours to lift
+        if v.phase not in ("takeoff", "flying", "armed"):
+            self.ignored_setpoints += 1  # on the ground unarmed, landing or stopped: not lifted
             return
-        v.phase = "flying"
+        if v.phase != "armed":  # an armed one is flying once its supervisor says so
+            v.phase = "flying"
         if self.mode == "hl":
             self._waypoint(v, pos, vel, yaw)
             return

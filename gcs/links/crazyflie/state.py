@@ -80,7 +80,7 @@ class VehicleState:
     present: bool = False
     last_log: float = -math.inf
     values: dict[str, float] = field(default_factory=dict)
-    phase: str = "idle"  # idle takeoff flying landing landed emergency
+    phase: str = "idle"  # idle armed takeoff flying landing landed emergency
     altitude: float = 0.0
     phase_until: float = 0.0
     streaming: bool = False  # last flight command was a streamed setpoint
