@@ -270,24 +270,20 @@ def flight_mission(n: int, path: Path) -> Path:
     return path
 
 
+def _udp_rows(ports: set[int]) -> list[list[str]]:
+    """The /proc/net/udp rows of the sockets bound to ``ports``, split into fields."""
+    rows = [line.split() for line in Path("/proc/net/udp").read_text().splitlines()[1:]]
+    return [f for f in rows if int(f[1].split(":")[1], 16) in ports]
+
+
 def udp_queue(ports: set[int]) -> int:
     """Bytes waiting in the receive queues of the sockets bound to ``ports``."""
-    total = 0
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        f = line.split()
-        if int(f[1].split(":")[1], 16) in ports:
-            total += int(f[4].split(":")[1], 16)
-    return total
+    return sum(int(f[4].split(":")[1], 16) for f in _udp_rows(ports))
 
 
 def udp_drops(ports: set[int]) -> int:
     """Datagrams the kernel dropped on the sockets bound to ``ports`` (/proc/net/udp)."""
-    total = 0
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        f = line.split()
-        if int(f[1].split(":")[1], 16) in ports:
-            total += int(f[-1])
-    return total
+    return sum(int(f[-1]) for f in _udp_rows(ports))
 
 
 async def fly_once(

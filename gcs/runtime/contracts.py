@@ -35,6 +35,8 @@ class PhaseLike(Protocol):
     def limit(self) -> float | None: ...
     @property
     def uavs(self) -> tuple[str, ...] | None: ...
+    @property
+    def into_formation(self) -> bool: ...  # a take-off from the pads straight into the slots
 
 
 class TrajectoryLike(Protocol):

@@ -56,7 +56,7 @@ class PhaseHooks:
         )
         record = PhaseRecord(phase.name, phase.kind, float(phase.t0), float(phase.t1), phase.limit)
         goal, _ = self.plan.sample(float(phase.t1))
-        into = bool(getattr(phase, "into_formation", False))
+        into = phase.into_formation
         vertical = phase.kind in ("takeoff", "land") and not into
         movers = self._phase_uavs(phase, tm) if vertical else None
         self.windows.open(record, goal, movers, vertical)

@@ -47,10 +47,16 @@ def command_name(command: int) -> str:
     return name.removeprefix("MAV_CMD_")
 
 
+# 8 attempts of 0.5 s: the same 4 s as 4 of 1 s, but a link losing 20 % each way (an exchange
+# lost 36 % of the time) fails one exchange in ~3500 instead of one in ~60
+ACK_TIMEOUT = 0.5  # s per attempt
+RETRIES = 7  # attempts after the first
+
+
 @dataclass(frozen=True, slots=True)
 class RetryPolicy:
-    timeout: float = 0.5  # s per attempt
-    retries: int = 7  # attempts after the first
+    timeout: float = ACK_TIMEOUT
+    retries: int = RETRIES
     reject_pause: float = 0.25  # s before retrying a TEMPORARILY_REJECTED command
 
 

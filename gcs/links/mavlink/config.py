@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.links.mavlink.codec import mavlink, parse_signing_key
+from gcs.links.mavlink.command import ACK_TIMEOUT, RETRIES
 from gcs.links.mavlink.frames import GeoOrigin
 
 OPTIONS: dict[str, str] = {
@@ -23,8 +24,8 @@ OPTIONS: dict[str, str] = {
     "heartbeat_timeout": "s without heartbeat before a vehicle is reported lost (default 5)",
     "rejoin_heartbeats": "heartbeats a lost vehicle must send to come back (default 3)",
     "gcs_heartbeat_hz": "rate of the station's own HEARTBEAT (default 1)",
-    "ack_timeout": "s to wait for a COMMAND_ACK per attempt (default 0.5)",
-    "retries": "command attempts after the first (default 7)",
+    "ack_timeout": f"s to wait for a COMMAND_ACK per attempt (default {ACK_TIMEOUT:g})",
+    "retries": f"command attempts after the first (default {RETRIES})",
     "keepalive_hz": "rate at which the last setpoint is repeated when none is sent (default 10)",
     "stream_rates": "NAME=HZ,... rates requested with SET_MESSAGE_INTERVAL, or 'none'",
     "setpoint_budget": "setpoints/s the link sends to the whole fleet: each vehicle gets at most "
@@ -104,10 +105,8 @@ class MavlinkConfig:
     heartbeat_timeout: float = 5.0
     rejoin_heartbeats: int = 3
     gcs_heartbeat_hz: float = 1.0
-    # 8 attempts of 0.5 s: the same 4 s as 4 of 1 s, but a link losing 20 % each way (an
-    # exchange lost 36 % of the time) fails one exchange in ~3500 instead of one in ~60
-    ack_timeout: float = 0.5
-    retries: int = 7
+    ack_timeout: float = ACK_TIMEOUT
+    retries: int = RETRIES
     keepalive_hz: float = 10.0
     stream_rates: dict[int, float] = field(default_factory=dict)
     stream_budget: float = 1000.0
