@@ -13,12 +13,14 @@ distances and, for FCA-SA, to the previous FCA-SA (one proposal at a time, kept 
 (mean, worst), the share of instances at the optimum and the conflicting pairs per plan. Parts
 timed alone: "(CPA count)" the exact conflict count of n UAVs, "(bottleneck core)" the min-max
 solver on the distance matrix, "lexicographic/nocheck" the solver without the conflict count.
-"auto (repair)" is ``auto`` on the instances whose lexicographic plan conflicts (count shown),
-"auto/old (repair)" the same with the previous FCA-SA as the repair. "fca-sa/prev" and
-"auto/prev (repair)" are the batched FCA-SA with the schedule before its short hot levels
-(``hot=1, warm=inf``: every level the full proposals, exchanges repaired at any temperature;
-seed for seed the runs of the previous version, on the current conflict kernel), column "x prev"
-the ratio to them on the same instances.
+"auto (repair)" is ``auto`` on instances whose lexicographic plan conflicts (count shown): those
+among the instances above and further ones drawn (seeded) until ``--repair-instances`` are found;
+"auto/old (repair)" the same with the previous FCA-SA as the repair, "auto/prev (repair)" with
+the repair started at the paper's T0 = 1000 (its start before T0 = 200). "fca-sa/prev" is the
+batched FCA-SA with the schedule before its short hot levels (``hot=1, warm=inf``: every level
+the full proposals, exchanges repaired at any temperature; seed for seed the runs of the
+previous version, on the current conflict kernel). Column "x prev": the ratio to the "prev" row
+on the same instances.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ from gcs.planner.sa import SAParams
 EXACT = ("bottleneck", "hungarian", "lexicographic", "auto")
 # the batched FCA-SA before the short hot levels (the schedule of the previous version)
 PREV: dict[str, object] = {"hot": 1.0, "warm": math.inf}
+# auto's repair before it started at T0 = 200
+AUTO_PREV: dict[str, object] = {"t0": 1000.0}
 
 
 # --- instances -------------------------------------------------------------------------------
@@ -328,9 +332,6 @@ def measure(
     res["lexicographic/nocheck"] = best_of(
         3, lambda: assign(starts, slots, "lexicographic", safety=0.0)
     )
-    if res["lexicographic"].conflicts > 0:
-        res["auto (repair)"] = res["auto"]
-        res["auto/prev (repair)"] = assign(starts, slots, "auto", safety=safety, **PREV)
     if n <= args.sa_max_n:
         res["fca-sa"] = assign(starts, slots, "fca-sa", safety=safety, seed=k)
         res["fca-sa/full"] = assign(
@@ -363,13 +364,37 @@ def run_size(n: int, args: argparse.Namespace, rng: np.random.Generator) -> dict
             rows.setdefault(name, Row()).add(r.elapsed, r.makespan, r.conflicts, optimum)
         if n <= args.old_max_n and k < args.old_instances:
             rows.setdefault("fca-sa/old", Row()).add(*old_fca_sa(starts, slots, safety, k), optimum)
-        if n <= args.old_max_n and "auto (repair)" in res:
-            rows.setdefault("auto/old (repair)", Row()).add(
-                *old_auto(starts, slots, safety, k), optimum
-            )
+    if n <= args.sa_max_n:
+        repair_rows(n, args, rows)
     for name, samples in parts.items():
         rows[name] = Row(times=samples)
     return rows
+
+
+def repair_rows(n: int, args: argparse.Namespace, rows: dict[str, Row]) -> None:
+    """``auto`` (and its baselines) on ``--repair-instances`` instances whose lexicographic plan
+    conflicts: the main instances' generator continued in a stream of its own (seeded by n)."""
+    rng = np.random.default_rng([args.seed, n])
+    found = 0
+    for k in range(50 * args.repair_instances):
+        if found == args.repair_instances:
+            break
+        if args.family == "pads":
+            starts, slots = pads_instance(n, k, rng)
+        else:
+            starts, slots = random_instance(n, rng)
+        lex = assign(starts, slots, "lexicographic", safety=args.safety)
+        if lex.conflicts == 0:
+            continue
+        found += 1
+        optimum = lex.makespan  # the bottleneck optimum
+        for name, options in (("auto (repair)", {}), ("auto/prev (repair)", AUTO_PREV)):
+            r = assign(starts, slots, "auto", safety=args.safety, **options)  # type: ignore[arg-type]
+            rows.setdefault(name, Row()).add(r.elapsed, r.makespan, r.conflicts, optimum)
+        if n <= args.old_max_n:
+            rows.setdefault("auto/old (repair)", Row()).add(
+                *old_auto(starts, slots, args.safety, k), optimum
+            )
 
 
 def machine() -> str:
@@ -428,12 +453,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--sa-max-n", type=int, default=100, help="largest n for FCA-SA")
     parser.add_argument("--old-max-n", type=int, default=100, help="largest n for the old SA")
     parser.add_argument("--old-instances", type=int, default=6, help="instances for the old SA")
+    parser.add_argument(
+        "--repair-instances", type=int, default=10, help="conflicting instances for auto's repair"
+    )
     parser.add_argument("--safety", type=float, default=0.3, help="safety distance, m")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="5 instances, SA up to n=30")
     args = parser.parse_args(argv)
     if args.quick:
         args.instances, args.big_instances, args.sa_max_n = 5, 2, 30
+        args.repair_instances = 3
         args.old_max_n, args.old_instances = 10, 3
     print(f"machine: {machine()}, load average {os.getloadavg()[0]:.1f}")
     print(

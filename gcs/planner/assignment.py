@@ -28,7 +28,11 @@ Solvers:
 - ``auto`` (default): ``lexicographic``, checked for conflicts; if it has any, FCA-SA started
   from it searches with the collision penalty (at most 200 proposals per temperature unless
   ``iters`` is given, and stopping as soon as it holds a conflict-free plan at the bottleneck
-  makespan, which nothing beats), and the better of the two by fitness is returned.
+  makespan, which nothing beats), and the better of the two by fitness is returned. The repair
+  starts at T0 = 200 unless ``t0`` is given: it starts from the optimal-makespan exact plan,
+  which the paper's T0 = 1000 (a move doubling the makespan accepted with probability 1/e)
+  would first walk away from (measured at n = 100 on 30 conflicting instances: median 521 ms ->
+  40 ms, at the bound on 18 -> 22 of them; docs/assignment.md).
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ IntArray = NDArray[np.intp]
 
 SA_OPTIONS: tuple[str, ...] = tuple(f.name for f in fields(SAParams))
 AUTO_MAX_ITERS = 200  # proposals per temperature of auto's repair search (unless given)
+AUTO_T0 = 200.0  # initial temperature of auto's repair search (unless given)
 
 
 @dataclass(frozen=True)
@@ -201,6 +206,8 @@ def assign(
         seed_perm = min(candidates, key=lambda c: c[0])[1]
         if "iters" not in options:  # a repair from the exact plan: bounded effort at large n
             params = replace(params, iters=min(params.proposals(problem.n), AUTO_MAX_ITERS))
+        if "t0" not in options and params.tf < AUTO_T0:  # a repair: start near the exact plan
+            params = replace(params, t0=AUTO_T0)
         # nothing beats the bottleneck makespan without conflicts: stop there
         target = penalised(lex_eval.makespan, lex_eval.hard, problem.penalty)
         perm, evaluated = _anneal(problem, seed_perm, rng, params, target)
