@@ -46,7 +46,7 @@ lint: $(STAMP)
 
 # Every benchmark (several minutes); QUICK=1 for a short run of each.
 bench: $(STAMP) browser broker
-	@for f in bench/*.py; do echo "== $$f"; $(BIN)/python $$f $(if $(QUICK),--quick) || exit 1; done
+	@for f in bench/[!_]*.py; do echo "== $$f"; $(BIN)/python $$f $(if $(QUICK),--quick) || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -1,14 +1,18 @@
-"""Bus benchmark: state throughput and latency to a subscriber; control-loop jitter with the bus.
+"""Bus benchmark: state throughput and latency to a subscriber; CPU and loop jitter with the bus.
 
-Run: .venv/bin/python bench/bus.py [--quick]
+Run: .venv/bin/python bench/bus.py [--quick] [--sizes 10 100 300 1000]
 
-For 10 and 100 simulated UAVs (``sim://``), the station (``gcs.station.daemon.serve``, in-process,
-real time, control loop at 50 Hz) flies a 10 s mission (take-off, line formation, one move, land)
-while publishing every UAV's state at 10 Hz to a local mosquitto. One subscriber on
-``gcs/bench/uav/+/state`` counts the messages and measures the latency of each: the message's
-``t`` (the station clock when its monitor tick published the swarm's state) against the same
-clock when the subscriber receives it (same process, so no clock offset). The same flight
-without a bus is the baseline of the control loop's tick jitter; the table gives the ratio.
+For each n simulated UAVs (``sim://``; default 10 and 100), the station
+(``gcs.station.daemon.serve``, in-process, real time, control loop at 50 Hz) flies a 10 s
+mission (take-off, line formation, one move, land) three times: without a bus (the baseline),
+and publishing its state at 10 Hz to a local mosquitto with one subscriber, in its own process
+as a console is, on the per-UAV topics ``gcs/bench/uav/+/state`` or on the swarm topic
+``gcs/bench/swarm``. The subscriber measures the latency of every UAV state: the message's
+``t`` (the station clock when its monitor tick took the sample) against the time it arrives, on
+the same monotonic clock. "expected" is what the station should send: n x 10 per second, on the
+per-UAV topics within ``mqtt.state_budget`` (1000/s). CPU over the mission, as shares of one
+core: this process (station and simulator), mosquitto, the subscriber. The flight without a bus
+is the baseline of the loop's tick jitter and of this process's CPU ("x no bus").
 Needs mosquitto (``/usr/sbin/mosquitto``).
 """
 
@@ -19,27 +23,32 @@ import asyncio
 import contextlib
 import json
 import logging
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import aiomqtt
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _procstat import proc_cpu  # noqa: E402  (bench/_procstat.py)
+
 from gcs.clock import RealClock  # noqa: E402
 from gcs.model.types import Event  # noqa: E402
-from gcs.station.config import parse_config  # noqa: E402
+from gcs.station.config import STATE_BUDGET, parse_config  # noqa: E402
 from gcs.station.daemon import serve  # noqa: E402
 from gcs.station.remote import Command  # noqa: E402
 from gcs.station.service import Station  # noqa: E402
 from tests.support.broker import Broker  # noqa: E402
 
 STATE_RATE = 10.0
+UAV_TOPIC = "uav/+/state"
+SWARM_TOPIC = "swarm"
 SPACING = 0.5
 
 
@@ -83,13 +92,16 @@ def station_config(n: int, broker: Broker | None, logs: Path) -> Any:
     return parse_config(doc)
 
 
-async def fly(n: int, broker: Broker | None, hold: float, logs: Path) -> dict[str, Any]:
-    """One flight; with a broker, a subscriber measures what arrives."""
+async def fly(
+    n: int, broker: Broker | None, hold: float, logs: Path, topic: str = UAV_TOPIC
+) -> dict[str, Any]:
+    """One flight; with a broker, a subscriber in its own process measures what arrives on
+    ``topic`` (per-UAV states, or the swarm topic, which carries every UAV in one message)."""
     clock = RealClock()
+    origin = time.monotonic() - clock.now()  # the station clock on time.monotonic()
     stop = asyncio.Event()
     ready = asyncio.Event()
     box: list[Station] = []
-    received: list[tuple[float, float]] = []  # (publish t, receive t), station clock
     task = asyncio.create_task(
         serve(
             station_config(n, broker, logs),
@@ -102,31 +114,37 @@ async def fly(n: int, broker: Broker | None, hold: float, logs: Path) -> dict[st
     await asyncio.wait_for(ready.wait(), 30)
     station = box[0]
     window: list[float] = []
-    sub_task: asyncio.Task[None] | None = None
-    client: aiomqtt.Client | None = None
+    cpu: list[tuple[float, float, float]] = []  # CPU s of this process, broker, subscriber
+    sub: subprocess.Popen[str] | None = None
+    rows_file = logs.parent / f"sub{n}.json"
+
+    def cpu_now() -> tuple[float, float, float]:
+        other = [proc_cpu(p.pid) if p is not None else 0.0 for p in (broker_proc, sub)]
+        return time.process_time(), other[0], other[1]
+
+    broker_proc = broker.proc if broker is not None else None
     try:
         if broker is not None:
             assert station.bus is not None
             await asyncio.wait_for(station.bus.connected.wait(), 30)
-            client = aiomqtt.Client("127.0.0.1", broker.port, max_queued_incoming_messages=0)
-            await client.__aenter__()
-            await client.subscribe("gcs/bench/uav/+/state", qos=0)
-
-            async def pump() -> None:
-                assert client is not None
-                async for msg in client.messages:
-                    now = clock.now()
-                    payload = msg.payload if isinstance(msg.payload, bytes) else b"{}"
-                    received.append((json.loads(payload)["t"], now))
-
-            sub_task = asyncio.create_task(pump())
+            sub = subprocess.Popen(
+                [sys.executable, str(ROOT / "bench" / "_state_sub.py"), str(broker.port),
+                 f"gcs/bench/{topic}", str(rows_file)],
+                stdout=subprocess.PIPE, text=True,
+            )  # fmt: skip
+            assert sub.stdout is not None
+            line = await asyncio.to_thread(sub.stdout.readline)
+            if line.strip() != "ready":
+                raise RuntimeError("the subscriber did not subscribe")
         ended = asyncio.Event()
 
         def on_event(e: Event) -> None:
             if e.kind == "mission_start":
                 window.append(clock.now())
+                cpu.append(cpu_now())
             elif e.kind == "mission_end":
                 window.append(clock.now())
+                cpu.append(cpu_now())
                 ended.set()
 
         station.listeners.append(on_event)
@@ -138,32 +156,49 @@ async def fly(n: int, broker: Broker | None, hold: float, logs: Path) -> dict[st
         assert report is not None
         run_report = {"success": report.get("success")}
         loop_stats = _jitter(station)
+        await asyncio.sleep(1.0)  # what is still on its way arrives (late, and counted so)
     finally:
-        if sub_task is not None:
-            sub_task.cancel()
-            with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
-                await sub_task
-        if client is not None:
-            with contextlib.suppress(Exception):
-                await client.__aexit__(None, None, None)
+        rows: list[list[float]] = []
+        if sub is not None:
+            sub.terminate()
+            await asyncio.to_thread(sub.wait, 30)
+            with contextlib.suppress(OSError, ValueError):
+                rows = json.loads(rows_file.read_text())
         stop.set()
         await asyncio.wait_for(task, 60)
     t0, t1 = window[0], window[-1]
-    inside = [(p, r) for p, r in received if t0 <= p <= t1]
-    lat = np.array([r - p for p, r in inside]) if inside else np.array([np.nan])
+    inside = [(t, got - origin, k) for t, got, k in rows if t0 <= t <= t1]
+    lat = np.array([got - t for t, got, _ in inside]) if inside else np.array([np.nan])
+    weights = np.array([k for _, _, k in inside]) if inside else np.array([1])
     stats = station.bus.stats_dict() if station.bus is not None else {}
+    span = t1 - t0
     return {
         "n": n,
         "bus": broker is not None,
-        "duration": t1 - t0,
-        "delivered": len(inside),
-        "rate": len(inside) / (t1 - t0),
-        "lat_p50": float(np.percentile(lat, 50)),
-        "lat_p99": float(np.percentile(lat, 99)),
+        "topic": topic,
+        "duration": span,
+        "delivered": int(weights.sum()) if inside else 0,  # UAV states
+        "messages": len(inside),
+        "rate": float(weights.sum()) / span if inside else 0.0,
+        "lat_p50": _weighted_percentile(lat, weights, 50),
+        "lat_p99": _weighted_percentile(lat, weights, 99),
         "dropped": stats.get("states_dropped", 0),
+        "cpu": (cpu[-1][0] - cpu[0][0]) / span,
+        "broker_cpu": (cpu[-1][1] - cpu[0][1]) / span,
+        "sub_cpu": (cpu[-1][2] - cpu[0][2]) / span,
         **loop_stats,
         **run_report,
     }
+
+
+def _weighted_percentile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    """The q-th percentile of UAV states, a message counting once per UAV it carries."""
+    if values.size == 0 or np.isnan(values).all():
+        return float("nan")
+    order = np.argsort(values)
+    cum = np.cumsum(weights[order])
+    k = int(np.searchsorted(cum, q / 100.0 * cum[-1]))
+    return float(values[order][min(k, values.size - 1)])
 
 
 def _jitter(station: Station) -> dict[str, float]:
@@ -173,9 +208,10 @@ def _jitter(station: Station) -> dict[str, float]:
     return {"jit_p50": loop["jitter_p50"], "jit_p99": loop["jitter_p99"], "ticks": loop["ticks"]}
 
 
-async def main_async(quick: bool) -> None:
-    sizes = (10,) if quick else (10, 100)
-    hold = 1.0 if quick else 2.0
+async def measure(
+    sizes: Sequence[int], hold: float, topics: Sequence[str] = (UAV_TOPIC, SWARM_TOPIC)
+) -> list[dict[str, Any]]:
+    """Per n: the flight without a bus, then one with a subscriber on each of ``topics``."""
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         broker = Broker(work)
@@ -184,31 +220,49 @@ async def main_async(quick: bool) -> None:
         try:
             for n in sizes:
                 rows.append(await fly(n, None, hold, work / "logs"))
-                rows.append(await fly(n, broker, hold, work / "logs"))
+                for topic in topics:
+                    rows.append(await fly(n, broker, hold, work / "logs", topic))
         finally:
             broker.stop()
+    return rows
+
+
+def expected(r: dict[str, Any]) -> float:
+    """UAV states per second the station sends on the row's topic."""
+    full = r["n"] * STATE_RATE
+    return full if r["topic"] == SWARM_TOPIC else min(full, float(STATE_BUDGET))
+
+
+def print_table(rows: list[dict[str, Any]]) -> None:
     print(
-        f"\nstate at {STATE_RATE:g} Hz per UAV, control loop 50 Hz, real time, "
-        f"one subscriber (QoS 0), mosquitto on loopback"
+        f"\nstate at {STATE_RATE:g} Hz, control loop 50 Hz, real time, one subscriber (QoS 0)"
+        " in its own process, mosquitto on loopback"
     )
     head = (
-        f"{'UAVs':>5} {'bus':>4} {'flight s':>9} {'msgs/s':>8} {'expected':>9} {'lat p50 ms':>11}"
-        f" {'lat p99 ms':>11} {'dropped':>8} {'jitter p50 ms':>14} {'jitter p99 ms':>14}"
-        f" {'p99 ratio':>10}"
+        f"{'UAVs':>5} {'topic':>12} {'states/s':>9} {'expected':>9} {'lat p50 ms':>11}"
+        f" {'lat p99 ms':>11} {'dropped':>8} {'jitter p99 ms':>14} {'p99 ratio':>10}"
+        f" {'CPU':>5} {'x no bus':>8} {'broker':>7} {'subscriber':>10}"
     )
     print(head)
     print("-" * len(head))
     base: dict[int, dict[str, Any]] = {}
+    nan = float("nan")
     for r in rows:
         if not r["bus"]:
             base[r["n"]] = r
-        ratio = r["jit_p99"] / base[r["n"]]["jit_p99"] if base[r["n"]]["jit_p99"] > 0 else 1.0
+        b = base[r["n"]]
+        ratio = r["jit_p99"] / b["jit_p99"] if b["jit_p99"] > 0 else 1.0
+        topic = (
+            "(no bus)" if not r["bus"] else "swarm" if r["topic"] == SWARM_TOPIC else "uav/+/state"
+        )
         print(
-            f"{r['n']:>5} {'yes' if r['bus'] else 'no':>4} {r['duration']:>9.1f}"
-            f" {r['rate'] if r['bus'] else float('nan'):>8.0f}"
-            f" {r['n'] * STATE_RATE if r['bus'] else float('nan'):>9.0f}"
-            f" {r['lat_p50'] * 1e3:>11.2f} {r['lat_p99'] * 1e3:>11.2f} {r['dropped']:>8}"
-            f" {r['jit_p50'] * 1e3:>14.2f} {r['jit_p99'] * 1e3:>14.2f} {ratio:>10.2f}"
+            f"{r['n']:>5} {topic:>12} {r['rate'] if r['bus'] else nan:>9.0f}"
+            f" {expected(r) if r['bus'] else nan:>9.0f}"
+            f" {r['lat_p50'] * 1e3:>11.1f} {r['lat_p99'] * 1e3:>11.1f} {r['dropped']:>8}"
+            f" {r['jit_p99'] * 1e3:>14.2f} {ratio:>10.2f}"
+            f" {r['cpu']:>5.0%} {r['cpu'] / max(b['cpu'], 1e-9):>8.2f}"
+            f" {r['broker_cpu'] if r['bus'] else nan:>7.0%}"
+            f" {r['sub_cpu'] if r['bus'] else nan:>10.0%}"
         )
     failed = [r for r in rows if not r["success"]]
     if failed:
@@ -218,10 +272,12 @@ async def main_async(quick: bool) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="10 UAVs only, shorter holds")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 100], help="UAVs per flight")
     args = parser.parse_args()
     logging.basicConfig(level=logging.ERROR)
     t = time.perf_counter()
-    asyncio.run(main_async(args.quick))
+    sizes = [10] if args.quick else args.sizes
+    print_table(asyncio.run(measure(sizes, 1.0 if args.quick else 2.0)))
     print(f"({time.perf_counter() - t:.0f} s)")
 
 

@@ -44,6 +44,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from _procstat import proc_cpu  # bench/_procstat.py
+
 from gcs.clock import RealClock
 from gcs.links.base import LinkOptions, SampleSink
 from gcs.links.mavlink.codec import Encoder, SigningClock, mavlink
@@ -56,7 +58,6 @@ from sim.mavlink_streams import BUILDERS
 
 ROOT = Path(__file__).resolve().parents[1]
 LPN = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
-TICKS = os.sysconf("SC_CLK_TCK")
 
 
 class NullSink(SampleSink):
@@ -150,12 +151,6 @@ def free_udp_port() -> int:
     port = int(s.getsockname()[1])
     s.close()
     return port
-
-
-def proc_cpu(pid: int) -> float:
-    """User + system CPU seconds of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def pct(values: list[float], q: float) -> float:

@@ -4,8 +4,8 @@ Run: .venv/bin/python bench/scale.py [--quick] [--sizes 10,100]
 For each n, one formation-switch mission (a grid on its pads, a filled hexagon, the grid again;
 spacing 1 m, 50 Hz) is built and:
 
-- planned with each solver (`auto`, `lexicographic`, `bottleneck`, `hungarian`; `fca-sa` at
-  n = 10 only, it is pure Python): wall time of `plan()` (assignment, trajectories, checks),
+- planned with each solver (`auto`, `lexicographic`, `bottleneck`, `hungarian`; `fca-sa` up to
+  n = 100, one plan): wall time of `plan()` (assignment, trajectories, checks),
   median of the repeats, and whether the plan passes its checks (`bottleneck` and `hungarian`
   ignore collisions: their plans may have close pairs);
 - flown once over sim:// in simulated time with a flight log of every tick: wall time per tick
@@ -19,9 +19,20 @@ all-pairs checks alternately (``gcs.planner.collision.PRUNE_MIN_N``), `--repeats
 prints both medians, their ratio, the checks' share (the plan's `separation` check alone) and
 whether both plans and their check texts are identical; nothing is flown.
 
-MQTT latency and throughput at 10 / 100 UAVs come from bench/bus.py, link delivery (MAVLink
-frames and setpoints delivered, 10 / 50 / 100 vehicles) from bench/mavlink.py; this script
-measures neither.
+`--links` (on by default, off with `--no-links`) then measures, per n, what reaches the vehicles
+and the consoles, in real time:
+
+- MAVLink: a formation switch of n simulated vehicles in one ``python -m sim mavlink`` process
+  flown by ``gcs.runtime.runner.fly`` over ``udpin:`` (bench/mavlink.py ``--flight``): setpoints
+  delivered (received by the simulator / sent by the link), per vehicle per second, CPU of both
+  processes, overruns, NAV_LAND acknowledged;
+- Crazyflie: real cflib against the CRTP simulator, all n on one simulated 2M Crazyradio
+  (bench/crazyflie.py ``--radio``), 50 Hz loop, the link keeping the radio's budget, while n is
+  within what one radio carries (18); above it, the radios it would take;
+- MQTT: the station flying n ``sim://`` UAVs with state at 10 Hz through mosquitto to a
+  subscriber in its own process (bench/bus.py): UAV states delivered per second on the swarm
+  topic, latency p50 / p99, the station's and the broker's CPU;
+- ``sim://``: in-process, every setpoint reaches the simulated vehicle (no loss configured).
 """
 
 from __future__ import annotations
@@ -55,7 +66,7 @@ from gcs.runtime.runner import fly  # noqa: E402
 
 RATE = 50.0
 SOLVERS = ("auto", "lexicographic", "bottleneck", "hungarian", "fca-sa")
-SA_MAX_N = 10
+SA_MAX_N = 100  # fca-sa above it: minutes per plan
 
 
 def mission(n: int) -> MissionSpec:
@@ -194,6 +205,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     ap.add_argument("--prune-ab", action="store_true", help="pruned vs all-pairs checks only")
     ap.add_argument("--repeats", type=int, default=3, help="plans per variant with --prune-ab")
+    ap.add_argument("--no-links", dest="links", action="store_false", help="plan and sim only")
+    ap.add_argument("--link-sizes", default=None, help="n for the links table (default: --sizes)")
     args = ap.parse_args()
     sizes = (
         [int(s) for s in args.sizes.split(",")]
@@ -227,9 +240,17 @@ def main() -> None:
         row = {k: v for k, v in fl.items() if k != "bytes_per_s"}
         row["log"] = {f"every{e}{'_gz' if g else ''}": v for (e, g), v in b.items()}
         results.append({"n": n, "plan": planned, **row})
-    print("MQTT latency and delivery: bench/bus.py; link delivery (MAVLink): bench/mavlink.py.")
+    if args.links:
+        link_sizes = (
+            [int(x) for x in args.link_sizes.split(",")]
+            if args.link_sizes
+            else ([10, 100] if args.quick else sizes)
+        )
+        from _scale_links import links_table  # bench/_scale_links.py (real time)
+
+        results.append({"links": links_table(link_sizes, quick=args.quick)})
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(json.dumps(results, indent=2, default=str))
 
 
 if __name__ == "__main__":

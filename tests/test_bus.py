@@ -127,6 +127,57 @@ async def test_state_is_published_per_uav_and_rate_limited(broker: Broker) -> No
     assert [d["t"] for d in docs] == sorted(d["t"] for d in docs)
 
 
+async def test_swarm_topic_carries_every_uav_of_each_sample(broker: Broker) -> None:
+    bus, _ = make_bus(broker, "s5")
+    n = 4
+    async with watching(broker, "gcs/s5/swarm", "gcs/s5/uav/+/state") as w, running(bus):
+        for k in range(5):
+            t = 0.1 * k
+            arrays = state_arrays(n, t)
+            arrays["pos"][2, 1] = np.nan  # no fix yet: null, never NaN on the wire
+            bus.publish_state(t, **arrays)
+            await asyncio.sleep(0.05)
+        await w.wait_for(lambda m: m[0] == "gcs/s5/swarm" and m[1]["t"] >= 0.4)
+        await w.wait_for(lambda m: m[0] == "gcs/s5/uav/u3/state" and m[1]["t"] >= 0.4)
+    swarm = w.on("gcs/s5/swarm")
+    assert [d["t"] for d in swarm] == [0.0, 0.1, 0.2, 0.3, 0.4]
+    last = swarm[-1]
+    assert set(last) == {"t", "ids", "pos", "vel", "battery", "status", "active"}
+    assert last["ids"] == ["u0", "u1", "u2", "u3"]
+    assert last["pos"][1] == [1.0, 0.4, 1.0] and last["pos"][2] == [2.0, None, 1.0]
+    for k, uid in enumerate(last["ids"]):  # the per-UAV documents say the same, row by row
+        one = w.on(f"gcs/s5/uav/{uid}/state")[-1]
+        assert one["t"] == last["t"]
+        for key in ("pos", "vel", "battery", "status", "active"):
+            assert one[key] == last[key][k], (uid, key)
+    assert bus.stats.swarm_sent == 5 and bus.stats.states_sent == 5 * n
+
+
+async def test_per_uav_states_keep_their_budget_in_turn(broker: Broker) -> None:
+    # 10 UAVs at 10 Hz would be 100 messages/s: a budget of 30/s sends 3 UAVs per sample
+    bus, _ = make_bus(broker, "s6", state_budget=30)
+    quiet, _ = make_bus(broker, "s7", state_budget=0)
+    topics = ("gcs/s6/swarm", "gcs/s6/uav/+/state", "gcs/s7/swarm", "gcs/s7/uav/+/state")
+    async with watching(broker, *topics) as w, running(bus), running(quiet):
+        for k in range(10):
+            t = 0.1 * k
+            bus.publish_state(t, **state_arrays(10, t))
+            quiet.publish_state(t, **state_arrays(10, t))
+            await asyncio.sleep(0.05)
+        await w.wait_for(lambda m: m[0] == "gcs/s6/swarm" and m[1]["t"] >= 0.9)
+        await w.wait_for(lambda m: m[0] == "gcs/s7/swarm" and m[1]["t"] >= 0.9)
+        await asyncio.sleep(0.2)
+    per_uav = [(t, d["t"]) for t, d in w.messages if t.startswith("gcs/s6/uav/")]
+    assert len(per_uav) == 30  # 3 per sample, 10 samples
+    counts = {f"gcs/s6/uav/u{i}/state": 0 for i in range(10)}
+    for topic, _ in per_uav:
+        counts[topic] += 1
+    assert sorted(counts.values()) == [3] * 10  # every UAV in turn, none starved
+    assert len(w.on("gcs/s6/swarm")) == 10  # the swarm topic keeps every sample
+    assert not [t for t, _ in w.messages if t.startswith("gcs/s7/uav/")]
+    assert len(w.on("gcs/s7/swarm")) == 10 and quiet.stats.states_sent == 0
+
+
 async def test_events_survive_a_broker_outage(tmp_path: Path) -> None:
     broker = Broker(tmp_path, persistent=True)
     broker.start()

@@ -1,14 +1,22 @@
-"""The station keeps its newest flight logs and never touches anything else in log_dir."""
+"""The station keeps its newest flight logs, never touches anything else in log_dir, and writes
+them thinned and compressed when told."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from gcs.station.config import parse_config
+from gcs.clock import SimClock
+from gcs.runtime.recorder import load_log
+from gcs.station.config import ConfigError, parse_config
 from gcs.station.logs import prune_logs, station_logs
+from gcs.station.remote import Command
+from tests.support.missions import SOAK_MISSION, soak_config
+from tests.support.station import Events, running_station
 
 FLIGHTS = [
     "20261201-090000-navigation_square.jsonl",
@@ -63,3 +71,38 @@ def test_the_default_keeps_a_thousand(tmp_path: Path) -> None:
     assert cfg.keep_logs == 1000
     cfg = parse_config({"fleet": [{"uri": "sim://"}], "station": {"keep_logs": 0}}, tmp_path)
     assert cfg.keep_logs == 0
+
+
+async def test_the_station_writes_thinned_compressed_logs_when_told(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    cfg = dataclasses.replace(soak_config(logs), log_every=5, log_gzip=True)
+    async with running_station(cfg, SimClock()) as station:
+        events = Events(station)
+        reply = await station.commands.handle_command(
+            Command(id="1", cmd="start", args={"document": SOAK_MISSION})
+        )
+        assert reply.ok, reply
+        end = await events.wait("mission_end", timeout=60.0)
+        assert end.detail["state"] == "done"
+        await station.idle.wait()
+    [path] = station_logs(logs)
+    assert path.name.endswith(".jsonl.gz")
+    assert path.read_bytes()[:2] == b"\x1f\x8b"  # gzip
+    flight = load_log(path)
+    assert flight.complete and len(flight.times) > 10
+    steps = np.diff(flight.times)
+    assert np.allclose(steps, 5 / cfg.control_rate)  # every 5th tick of the 50 Hz loop
+
+
+@pytest.mark.parametrize(
+    ("station", "message"),
+    [
+        ({"log_every": 0}, "station.log_every must be a whole number of ticks >= 1, got 0"),
+        ({"log_every": 2.5}, "station.log_every must be a whole number of ticks >= 1"),
+        ({"log_gzip": "yes"}, "station.log_gzip must be true or false, got 'yes'"),
+    ],
+)
+def test_bad_log_options_are_refused(station: dict[str, object], message: str) -> None:
+    doc = {"station": station, "fleet": [{"uri": "sim://?n=2"}]}
+    with pytest.raises(ConfigError, match=message.replace(".", r"\.")):
+        parse_config(doc)

@@ -4,7 +4,9 @@ Topics, under ``gcs/<station>/`` (payloads are JSON, SI units, ENU metres; see d
 
 - ``status``            retained station status; the broker publishes ``{"state": "offline"}``
                         as our last will when the station vanishes.
-- ``uav/<id>/state``    per-UAV state at ``state_rate`` (QoS 0; stale samples are dropped).
+- ``swarm``             every UAV's state in one message at ``state_rate`` (QoS 0; stale
+                        samples are dropped); ``gcs.station.statefeed``.
+- ``uav/<id>/state``    the same per UAV, within ``state_budget`` messages/s (QoS 0).
 - ``events``            removal, join, link loss, separation, phase start/finish (QoS 1, queued
                         across broker outages, never dropped while the queue has room).
 - ``mission``           retained mission progress.
@@ -47,6 +49,7 @@ from gcs.station.remote import (
     parse_command,
     parse_document,
 )
+from gcs.station.statefeed import RoundRobin, Snapshot, finite, swarm_doc, uav_doc
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +64,8 @@ class CommandHandler(Protocol):
 class BusStats:
     connects: int = 0
     disconnects: int = 0
-    states_sent: int = 0
+    states_sent: int = 0  # per-UAV state messages
+    swarm_sent: int = 0  # swarm state messages (every UAV of a sample in one)
     states_dropped: int = 0  # stale samples replaced before they could be sent
     events_sent: int = 0
     events_dropped: int = 0  # only when the event queue overflows
@@ -113,15 +117,6 @@ def tls_context_of(cfg: MqttConfig) -> ssl.SSLContext | None:
     return context
 
 
-def _finite(value: Any) -> float | None:
-    v = float(value)
-    return round(v, 4) if np.isfinite(v) else None
-
-
-def _rounded(values: Any) -> list[float | None]:
-    return [_finite(v) for v in values]
-
-
 def _plain(doc: Any) -> Any:
     """JSON-ready data (NaN -> null); whatever cannot be converted is sent as its text."""
     try:
@@ -132,17 +127,6 @@ def _plain(doc: Any) -> Any:
 
 def _json(doc: Any) -> bytes:
     return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
-
-
-@dataclass(frozen=True, slots=True)
-class _Snapshot:
-    t: float
-    ids: tuple[str, ...]
-    pos: np.ndarray
-    vel: np.ndarray
-    battery: np.ndarray
-    status: tuple[str, ...]
-    active: np.ndarray
 
 
 class Bus:
@@ -165,8 +149,9 @@ class Bus:
         self._events: deque[bytes] = deque()
         self._max_events = max_events
         self._replies: deque[tuple[str, bytes]] = deque()
-        self._snapshot: _Snapshot | None = None
+        self._snapshot: Snapshot | None = None
         self._next_state_t = float("-inf")
+        self._per_uav = RoundRobin(cfg.state_budget, cfg.state_rate)
         self._retained: dict[str, bytes] = {}
         self.policy = command_policy(cfg)
         self._status: dict[str, Any] = {
@@ -206,7 +191,7 @@ class Bus:
         self._next_state_t = due + period if t < due + period else t + period
         if self._snapshot is not None:
             self.stats.states_dropped += len(self._snapshot.ids)
-        self._snapshot = _Snapshot(
+        self._snapshot = Snapshot(
             t, tuple(ids), pos.copy(), vel.copy(), battery.copy(), tuple(status), active.copy()
         )
         self._wake.set()
@@ -219,14 +204,14 @@ class Bus:
             self._events.popleft()
             self.stats.events_dropped += 1
         doc: dict[str, Any] = {
-            "t": _finite(event.t),
+            "t": finite(event.t),
             "kind": event.kind,
             "uav": event.uav,
             "detail": _plain(event.detail),
         }
         if mission is not None:
             doc["mission"] = mission
-            doc["mission_t"] = None if mission_t is None else _finite(mission_t)
+            doc["mission_t"] = None if mission_t is None else finite(mission_t)
         self._events.append(_json(doc))
         self._wake.set()
 
@@ -324,19 +309,13 @@ class Bus:
                 del self._retained[topic]
         snap, self._snapshot = self._snapshot, None
         if snap is not None:
-            for k, uid in enumerate(snap.ids):
-                doc = {
-                    "t": round(snap.t, 4),
-                    "id": uid,
-                    "pos": _rounded(snap.pos[k]),
-                    "vel": _rounded(snap.vel[k]),
-                    "battery": _finite(snap.battery[k]),
-                    "status": snap.status[k],
-                    "active": bool(snap.active[k]),
-                }
-                await client.publish(f"{self.prefix}/uav/{uid}/state", _json(doc), qos=0)
+            await client.publish(f"{self.prefix}/swarm", _json(swarm_doc(snap)), qos=0)
+            self.stats.swarm_sent += 1
+            for j, k in enumerate(self._per_uav.rows(len(snap.ids))):
+                topic = f"{self.prefix}/uav/{snap.ids[k]}/state"
+                await client.publish(topic, _json(uav_doc(snap, k)), qos=0)
                 self.stats.states_sent += 1
-                if k % 20 == 19:
+                if j % 20 == 19:
                     await asyncio.sleep(0)  # let the control loop in between
 
     async def _sender(self, client: aiomqtt.Client) -> None:

@@ -26,6 +26,7 @@ class ConfigError(ValueError):
 
 
 KEEP_LOGS = 1000  # flight logs a station keeps by default (months of missions, a few GB)
+STATE_BUDGET = 250  # per-UAV state messages/s: 25 UAVs at 10 Hz (the swarm topic has all)
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +56,7 @@ class MqttConfig:
     password: str | None = field(default=None, repr=False)
     tls: TLSConfig | None = None
     state_rate: float = 10.0
+    state_budget: int = STATE_BUDGET  # per-UAV state messages per second in all (0: none)
     keepalive: int = 10
     # when set, every command must come in an envelope signed with it (gcs.station.auth)
     command_secret: str | None = field(default=None, repr=False)
@@ -85,6 +87,8 @@ class StationConfig:
     arena: Arena = field(default_factory=Arena)
     log_dir: Path = Path("logs")
     keep_logs: int = KEEP_LOGS  # newest flight logs kept in log_dir (0: all)
+    log_every: int = 1  # flight logs keep every N-th control tick
+    log_gzip: bool = False  # flight logs written compressed (.jsonl.gz)
     mission_dir: Path = Path("missions")
     speed: str = "realtime"  # clock: realtime, max (simulated), or a factor
     seed: int = 0
@@ -242,6 +246,7 @@ def _mqtt(raw: Any, base_dir: Path = Path(".")) -> MqttConfig:
         "password",
         "tls",
         "state_rate",
+        "state_budget",
         "keepalive",
         "command_secret",
         "command_secret_file",
@@ -301,6 +306,9 @@ def _mqtt(raw: Any, base_dir: Path = Path(".")) -> MqttConfig:
     state_rate = _number(table.get("state_rate", 10.0), "mqtt.state_rate", positive=True)
     if state_rate > 100:
         raise ConfigError(f"mqtt.state_rate must be at most 100 Hz, got {state_rate:g}")
+    budget = _number(table.get("state_budget", STATE_BUDGET), "mqtt.state_budget", minimum=0)
+    if budget != int(budget):
+        raise ConfigError(f"mqtt.state_budget must be whole messages per second, got {budget:g}")
     return MqttConfig(
         host=parts.hostname,
         port=port,
@@ -308,6 +316,7 @@ def _mqtt(raw: Any, base_dir: Path = Path(".")) -> MqttConfig:
         password=None if password is None else _string(password, "mqtt.password"),
         tls=tls,
         state_rate=state_rate,
+        state_budget=int(budget),
         keepalive=int(keepalive),
         command_secret=_secret(table, base_dir),
         insecure=insecure_mode,
@@ -357,6 +366,8 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
         "arena",
         "log_dir",
         "keep_logs",
+        "log_every",
+        "log_gzip",
         "mission_dir",
         "speed",
         "seed",
@@ -403,6 +414,14 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
             f"station.keep_logs must be a whole number >= 0 (0: keep every flight log), "
             f"got {keep_logs!r}"
         )
+    log_every = station.get("log_every", 1)
+    if not isinstance(log_every, int) or isinstance(log_every, bool) or log_every < 1:
+        raise ConfigError(
+            f"station.log_every must be a whole number of ticks >= 1, got {log_every!r}"
+        )
+    log_gzip = station.get("log_gzip", False)
+    if not isinstance(log_gzip, bool):
+        raise ConfigError(f"station.log_gzip must be true or false, got {log_gzip!r}")
     secret, insecure, mqtt = _command_policy(station, top.get("mqtt"), base_dir)
     return StationConfig(
         name=_topic_level(station.get("name", "gcs"), "station.name"),
@@ -419,6 +438,8 @@ def parse_config(doc: Mapping[str, Any], base_dir: Path = Path(".")) -> StationC
         arena=arena,
         log_dir=log_dir,
         keep_logs=keep_logs,
+        log_every=log_every,
+        log_gzip=log_gzip,
         mission_dir=base_dir
         / _string(station.get("mission_dir", "missions"), "station.mission_dir"),
         speed=str(speed),

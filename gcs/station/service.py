@@ -303,6 +303,8 @@ class Station:
             rate=self.cfg.control_rate,
             log_dir=self.cfg.log_dir,
             keep_logs=True,
+            log_every=self.cfg.log_every,
+            log_gzip=self.cfg.log_gzip,
             header={"station": self.cfg.name, "command": command_id},
             on_event=self._mission_event,
             wallclock=True,
