@@ -20,6 +20,7 @@ from gcs.links.base import LinkError
 from gcs.links.crazyflie.radio import ceiling, parse_budget
 
 RADIO = "2M"
+MAVLINK_IDS = 255  # vehicles one MAVLink network can tell apart (system ids 1..255)
 LOOP_HZ = 50.0
 
 
@@ -36,7 +37,9 @@ async def crazyflie_row(n: int, seconds: float, cache: Path) -> str:
     return f"{100 * ratio:.0f} % ({mean:.0f}/s each, lowest {low:.0f})"
 
 
-async def mavlink_row(n: int) -> tuple[str, dict[str, Any]]:
+async def mavlink_row(n: int) -> tuple[str, dict[str, Any] | None]:
+    if n > MAVLINK_IDS:
+        return f"needs {math.ceil(n / MAVLINK_IDS)} links ({MAVLINK_IDS} system ids each)", None
     r = await mavlink.fly_once(n, 1.0, LOOP_HZ)
     verdict = "" if r["ok"] else " FAILED"
     text = (

@@ -302,8 +302,13 @@ async def fly_once(
     )  # fmt: skip
     assert sim.stdout is not None
     sim_ports: set[int] = set()
+    said: list[str] = []
     while len(sim_ports) < -(-n // (group or n)):
         line = (await sim.stdout.readline()).decode()
+        if not line:  # the simulator ended before it was ready
+            await sim.wait()
+            raise RuntimeError(f"the simulator exited ({sim.returncode}): {''.join(said[-5:])}")
+        said.append(line)
         if line.startswith("system "):
             sim_ports.add(int(line.rsplit(":", 1)[1]))
     drain = asyncio.create_task(sim.stdout.read())

@@ -25,7 +25,8 @@ and the consoles, in real time:
 - MAVLink: a formation switch of n simulated vehicles in one ``python -m sim mavlink`` process
   flown by ``gcs.runtime.runner.fly`` over ``udpin:`` (bench/mavlink.py ``--flight``): setpoints
   delivered (received by the simulator / sent by the link), per vehicle per second, CPU of both
-  processes, overruns, NAV_LAND acknowledged;
+  processes, overruns, NAV_LAND acknowledged; up to 255 vehicles, the system ids of one MAVLink
+  network (more need more links);
 - Crazyflie: real cflib against the CRTP simulator, all n on one simulated 2M Crazyradio
   (bench/crazyflie.py ``--radio``), 50 Hz loop, the link keeping the radio's budget, while n is
   within what one radio carries (18); above it, the radios it would take;
@@ -40,6 +41,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import math
 import os
 import platform
@@ -208,6 +210,7 @@ def main() -> None:
     ap.add_argument("--no-links", dest="links", action="store_false", help="plan and sim only")
     ap.add_argument("--link-sizes", default=None, help="n for the links table (default: --sizes)")
     args = ap.parse_args()
+    logging.basicConfig(level=logging.ERROR)  # the bench stations' insecure-bus warnings
     sizes = (
         [int(s) for s in args.sizes.split(",")]
         if args.sizes
@@ -221,7 +224,7 @@ def main() -> None:
     repeats = 1 if args.quick else 3
     print("| n | plan " + " | plan ".join(solvers) + " | flown (sim s) | wall | per tick "
           "| overruns | log plain 1 / 5 | log gzip 1 / 5 |")  # fmt: skip
-    print("|---" * (len(solvers) + 8) + "|")
+    print("|---" * (len(solvers) + 7) + "|")
     results = []
     for n in sizes:
         spec = mission(n)
