@@ -160,9 +160,9 @@ class LinkSet:
 
     def known_ids(self) -> tuple[str, ...]:
         """Every UAV of the set: the ids the specs name, then ids discovered on links."""
-        out = [u for h in self.handles for u in (h.spec.options.ids or ())]
+        out = dict.fromkeys(u for h in self.handles for u in (h.spec.options.ids or ()))
         for h in self.handles:
-            out += [u for u in h.ids if u not in out]
+            out.update(dict.fromkeys(h.ids))  # a known id keeps its place
         return tuple(out)
 
     def handle_of(self, uav: str) -> LinkHandle | None:

@@ -97,8 +97,9 @@ def check_against_station(
     landing: Callable[[str], bool] = lambda _: False,
 ) -> None:
     """Refusal when the station cannot fly ``spec`` (see the module docstring)."""
+    known = set(station_ids)
     for uav in spec.uav_ids:
-        if uav not in station_ids:
+        if uav not in known:
             raise Refusal(
                 f"unknown UAV {uav!r} in the mission's fleet; the station has "
                 f"{', '.join(station_ids) or 'no UAVs'}"

@@ -86,7 +86,11 @@ class StationCommands:
             # parsing a large document takes a while: off the loop, so that nothing waits
             spec, name = await asyncio.to_thread(load_requested, cmd.args, st.cfg)
             check_against_station(
-                spec, st.cfg, st.links.known_ids(), st.links.connected, st.landing.__contains__
+                spec,
+                st.cfg,
+                st.links.known_ids(),
+                set(st.links.connected_ids()).__contains__,
+                st.landing.__contains__,
             )
             run = st.new_run(spec, name, cmd.id)
             await run.prepare()
