@@ -117,9 +117,10 @@ async def test_a_mission_over_mavlink_with_a_fifth_lost_each_way(tmp_path: Path)
     and no link loss, every command and parameter retried until acknowledged. The MAVLink link
     gives each exchange 8 attempts (0.5 s each): at 0.8 x 0.8 a success per attempt, one
     exchange in ~3500 fails (with 4 attempts of 1 s, one in 60: about one flight in three failed
-    to arm a vehicle or set its failsafes), and a vehicle may drop out of offboard mode. Those
-    failures (KNOWN) are expected failures here; any other is not, and whatever happens, every
-    vehicle ends on the ground."""
+    to arm a vehicle or set its failsafes), and a vehicle may drop out of offboard mode (its
+    GCS-loss failsafe: 10 of the station's 2 Hz heartbeats lost in a row, about 1e-7 a second).
+    Those failures (KNOWN) are expected failures here; any other is not, and whatever happens,
+    every vehicle ends on the ground."""
     rc, out, counts = await mavlink_loss_flight(tmp_path, seed=5)
     assert 0.15 <= counts["tx_lost"] / (counts["tx_lost"] + counts["tx_datagrams"]) <= 0.25
     assert 0.15 <= counts["rx_lost"] / (counts["rx_lost"] + counts["rx_datagrams"]) <= 0.25

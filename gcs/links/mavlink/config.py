@@ -23,7 +23,7 @@ OPTIONS: dict[str, str] = {
     "tlog": "path of a .tlog recording every frame in and out",
     "heartbeat_timeout": "s without heartbeat before a vehicle is reported lost (default 5)",
     "rejoin_heartbeats": "heartbeats a lost vehicle must send to come back (default 3)",
-    "gcs_heartbeat_hz": "rate of the station's own HEARTBEAT (default 1)",
+    "gcs_heartbeat_hz": "rate of the station's own HEARTBEAT (default 2)",
     "ack_timeout": f"s to wait for a COMMAND_ACK per attempt (default {ACK_TIMEOUT:g})",
     "retries": f"command attempts after the first (default {RETRIES})",
     "keepalive_hz": "rate at which the last setpoint is repeated when none is sent (default 10)",
@@ -104,7 +104,9 @@ class MavlinkConfig:
     tlog: Path | None = None
     heartbeat_timeout: float = 5.0
     rejoin_heartbeats: int = 3
-    gcs_heartbeat_hz: float = 1.0
+    # 2 Hz, not the usual 1: the vehicles' GCS-loss failsafe (COM_DL_LOSS_T / FS_GCS_TIMEOUT, 5 s)
+    # then needs 10 heartbeats lost in a row, not 5 (20 % loss: 1e-7 instead of 3e-4 a second)
+    gcs_heartbeat_hz: float = 2.0
     ack_timeout: float = ACK_TIMEOUT
     retries: int = RETRIES
     keepalive_hz: float = 10.0
