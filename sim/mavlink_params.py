@@ -98,6 +98,11 @@ class ParamStore:
     def get(self, name: str) -> Param | None:
         return self._params.get(name)
 
+    def remove(self, name: str) -> None:
+        """Forget a parameter, as a firmware that has none of that name (for tests)."""
+        self._params.pop(name)
+        self._order.remove(name)
+
     def set_wire(self, name: str, wire_value: float, wire_type: int) -> Param | None:
         """Apply a PARAM_SET (value as on the wire); None for an unknown name or a bad value."""
         p = self._params.get(name)

@@ -78,6 +78,7 @@ async def test_without_loss_nothing_is_dropped() -> None:
 KNOWN = {  # the MAVLink link's known failures under 20 % loss (gcs/links/mavlink)
     "did not acknowledge": "an exchange not acknowledged in 8 attempts (RetryPolicy)",
     "did not answer for parameter": "a failsafe parameter not set in 8 attempts (RetryPolicy)",
+    "could not be set": "a failsafe not set after two rounds of 8 attempts: not armed",
     "left the offboard mode": "a vehicle fell out of offboard mode, reported as a link loss",
 }
 

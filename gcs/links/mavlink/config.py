@@ -40,6 +40,8 @@ OPTIONS: dict[str, str] = {
     "n": "how many vehicles this link carries (same as expect; for multi-link flights)",
     "sysids": "system ids of options.ids, in order (default: ascending discovery order)",
     "takeoff_timeout": "extra s allowed for a take-off to reach its altitude (default 15)",
+    "require_failsafes": "true (default): a vehicle whose link-loss failsafes could not be set "
+    "and read back is not armed; false: it is armed anyway (the error is logged)",
 }
 
 
@@ -119,6 +121,7 @@ class MavlinkConfig:
     expect: int | None = None
     sysids: list[int] | None = None
     takeoff_timeout: float = 15.0
+    require_failsafes: bool = True
 
     @classmethod
     def build(
@@ -173,7 +176,20 @@ class MavlinkConfig:
             )
         if raw.get("sysids") not in (None, ""):
             kw["sysids"] = _ints("sysids", raw["sysids"])
+        if "require_failsafes" in raw:
+            kw["require_failsafes"] = _flag("require_failsafes", raw["require_failsafes"])
         return cls(**kw)
+
+
+def _flag(name: str, value: Any) -> bool:
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("true", "1", "yes"):
+        return True
+    if text in ("false", "0", "no"):
+        return False
+    raise ValueError(f"MAVLink option {name} must be true or false, got {value!r}")
 
 
 def fleet_rates(rates: Mapping[int, float], n: int, budget: float) -> dict[int, float]:

@@ -91,7 +91,19 @@ class MavlinkLink(MavlinkWire):
 
     async def _setup_once(self, v: RemoteVehicle) -> None:
         flavour = v.flavour or Flavour.PX4
-        for name, value, integer in FAILSAFES[flavour]:
+        await self._set_failsafes(v)
+        speeds, accel, _ = LIMIT_PARAMS[flavour]
+        for name in (*speeds, accel):
+            try:
+                await self.get_param(v.uav or "", name)
+            except LinkError as exc:
+                log.info("%s: limit %s not read: %s", v.uav, name, exc)
+
+    async def _set_failsafes(self, v: RemoteVehicle) -> None:
+        """Set and read back the failsafes the vehicle has not confirmed yet (errors logged)."""
+        for name, value, integer in FAILSAFES[v.flavour or Flavour.PX4]:
+            if name in v.failsafes:
+                continue
             try:
                 echoed = await self.set_param(v.uav or "", name, value, int_type=integer)
             except LinkError as exc:
@@ -101,12 +113,22 @@ class MavlinkLink(MavlinkWire):
                 log.error("%s: failsafe %s reads back %g, not %g", v.uav, name, echoed, value)
             else:
                 v.failsafes[name] = echoed
-        speeds, accel, _ = LIMIT_PARAMS[flavour]
-        for name in (*speeds, accel):
-            try:
-                await self.get_param(v.uav or "", name)
-            except LinkError as exc:
-                log.info("%s: limit %s not read: %s", v.uav, name, exc)
+
+    async def _check_failsafes(self, v: RemoteVehicle) -> None:
+        """Before arming: every failsafe confirmed (one more try for the missing ones), or a
+        LinkError, unless ``require_failsafes`` is off."""
+        if not self.config.require_failsafes:
+            return
+        wanted = [name for name, _, _ in FAILSAFES[v.flavour or Flavour.PX4]]
+        if any(name not in v.failsafes for name in wanted):
+            await self._set_failsafes(v)
+        missing = [name for name in wanted if name not in v.failsafes]
+        if missing:
+            raise LinkError(
+                f"{v.uav} (system {v.sysid}) is not armed: its failsafe {', '.join(missing)} "
+                "could not be set, so it would not land by itself if the station were lost "
+                "(require_failsafes=false arms it anyway)"
+            )
 
     async def _configure(self, v: RemoteVehicle) -> None:
         if self.registry.assigned and v.uav is not None and v.present:
@@ -203,6 +225,7 @@ class MavlinkLink(MavlinkWire):
             v.disarm_commanded = False
             v.armed = True  # accepted; the next heartbeat confirms it
 
+        await self._each(ids, self._check_failsafes)  # none is armed unless all can be
         await self._each(ids, one)
 
     async def disarm(self, ids: Sequence[str]) -> None:
