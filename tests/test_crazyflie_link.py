@@ -252,11 +252,17 @@ async def test_setpoints_lift_a_crazyflie_from_its_pad_only_once_armed(
         await sim_sleep(server, 0.5)
         assert np.all(server.positions()[:, 2] < 0.02)
         await link.arm(ids)
+        await link.disarm(ids)  # an arm the flight did not use (another link failed to arm)
+        link.send_setpoints(up(0.5))
+        assert link.ignored_setpoints == 2 * len(ids)
+        await sim_sleep(server, 0.5)
+        assert np.all(server.positions()[:, 2] < 0.02)
+        await link.arm(ids)
         for step in range(40):  # 2 s at 20 Hz, rising to 0.8 m
             link.send_setpoints(up(min(0.02 * step, 0.8)))
             await sim_sleep(server, 0.05)
         await until(lambda: bool(np.all(server.positions()[:, 2] > 0.7)), "lifted by setpoints")
-        assert link.ignored_setpoints == len(ids)
+        assert link.ignored_setpoints == 2 * len(ids)
         await link.land(ids, 1.0)
         await until(lambda: bool(np.all(server.positions()[:, 2] < 0.02)), "landing")
     finally:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gcs.clock import SimClock
-from gcs.links.base import LinkOptions
+from gcs.links.base import LinkError, LinkOptions
 from gcs.links.loopback import LoopbackLink
 from gcs.model.status import status_code
 from gcs.model.types import Setpoint, Telemetry, VehicleStatus
@@ -137,3 +137,30 @@ async def test_setpoints_grouped_one_call_per_link() -> None:
     assert np.allclose(two.world.pos, goal[:1], atol=0.02)
     await one.close()
     await two.close()
+
+
+class RefusingLink(LoopbackLink):
+    """A simulator link whose vehicles refuse to arm (a failsafe not set, a pre-arm check)."""
+
+    async def arm(self, ids: Sequence[str]) -> None:
+        raise LinkError(f"{', '.join(ids)} refused to arm")
+
+
+async def test_a_link_that_cannot_arm_leaves_no_vehicle_armed() -> None:
+    clock = SimClock()
+    fleet = Fleet()
+    one = LoopbackLink("sim://", clock, LinkOptions(ids=["a", "b"], starts=[(0, 0, 0), (1, 0, 0)]))
+    two = RefusingLink("sim://", clock, LinkOptions(ids=["c"], starts=[(2, 0, 0)]))
+    await one.connect(fleet.sink_for(one))
+    await two.connect(fleet.sink_for(two))
+    try:
+        with pytest.raises(LinkError, match=r"sim://: arming c failed: c refused to arm"):
+            await fleet.arm(["a", "b", "c"])
+        await clock.sleep(3.0)
+        assert not one.world.armed.any() and not two.world.armed.any()
+        assert np.allclose(one.world.pos[:, 2], 0.0)  # nothing left its pad
+        await fleet.arm(["a", "b"])  # the link itself is fine
+        assert one.world.armed.all()
+    finally:
+        await one.close()
+        await two.close()

@@ -14,8 +14,8 @@ SPEED = 4.0
 STARTS = [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]
 
 
-async def _fleet_without(param: str, flavour: str, require: str | None) -> None:
-    """Two vehicles, the first without ``param``: connect, then arm both."""
+async def _fleet_without(param: str, flavour: str, require: str | None) -> list[bool]:
+    """Two vehicles, the first without ``param``: connect, then arm both; which are armed."""
     port = free_udp_port()
     async with running_sim(
         gcs_port=port, speed=SPEED, count=2, starts=STARTS, flavour=flavour
@@ -37,8 +37,7 @@ async def _fleet_without(param: str, flavour: str, require: str | None) -> None:
                 await link.arm(["a", "b"])
             finally:
                 armed = list(sim.world.armed)
-            if require == "false":
-                assert armed == [True, True]
+            return armed
         except LinkError:
             assert armed == [False, False]  # neither armed: nothing flies half a fleet
             raise
@@ -58,7 +57,12 @@ async def test_a_vehicle_without_its_failsafe_is_not_armed(flavour: str, param: 
 
 
 async def test_require_failsafes_false_arms_it_anyway() -> None:
-    await _fleet_without("COM_OF_LOSS_T", "px4", "false")
+    assert await _fleet_without("COM_OF_LOSS_T", "px4", "false") == [True, True]
+
+
+async def test_an_arducopter_without_fs_gcs_timeout_is_armed() -> None:
+    # ArduCopter before 4.1 has no FS_GCS_TIMEOUT (a fixed 5 s): the action is what matters
+    assert await _fleet_without("FS_GCS_TIMEOUT", "ardupilot", None) == [True, True]
 
 
 def test_require_failsafes_takes_true_or_false() -> None:

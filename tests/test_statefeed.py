@@ -25,9 +25,15 @@ def test_over_the_budget_uavs_take_turns() -> None:
     assert counts.min() == 2 and counts.max() == 2
 
 
-def test_a_budget_below_one_per_sample_still_sends_one() -> None:
-    feed = RoundRobin(budget=5, rate=10.0)
-    assert [feed.rows(4) for _ in range(5)] == [[0], [1], [2], [3], [0]]
+def test_a_fractional_share_is_carried_so_the_budget_holds() -> None:
+    feed = RoundRobin(budget=5, rate=10.0)  # half a message a sample
+    assert [feed.rows(4) for _ in range(6)] == [[], [0], [], [1], [], [2]]
+    feed = RoundRobin(budget=250, rate=100.0)  # 2.5 a sample: 250 a second, not 200 or 300
+    sent = [feed.rows(1000) for _ in range(100)]
+    assert sum(len(r) for r in sent) == 250
+    assert {len(r) for r in sent} == {2, 3}
+    flat = [k for rows in sent for k in rows]
+    assert flat == list(range(250))  # in turn, none skipped
 
 
 def test_no_budget_no_per_uav_messages() -> None:

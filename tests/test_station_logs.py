@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gcs.clock import SimClock
-from gcs.runtime.recorder import load_log
+from gcs.runtime.recorder import flight_log_path, load_log
 from gcs.station.config import ConfigError, parse_config
 from gcs.station.logs import prune_logs, station_logs
 from gcs.station.remote import Command
@@ -106,3 +106,18 @@ def test_bad_log_options_are_refused(station: dict[str, object], message: str) -
     doc = {"station": station, "fleet": [{"uri": "sim://?n=2"}]}
     with pytest.raises(ConfigError, match=message.replace(".", r"\.")):
         parse_config(doc)
+
+
+def test_a_second_compressed_log_in_the_same_second_gets_its_own_name(tmp_path: Path) -> None:
+    for suffix in (".jsonl", ".jsonl.gz"):
+        for _ in range(20):  # both names within one UTC second (retry across a boundary)
+            first = flight_log_path(tmp_path, "m", unique=True, suffix=suffix)
+            first.write_bytes(b"")
+            second = flight_log_path(tmp_path, "m", unique=True, suffix=suffix)
+            if first.name[:15] == second.name[:15]:
+                break
+            for p in tmp_path.iterdir():
+                p.unlink()
+        assert first.name.endswith(f"-m{suffix}") and second.name.endswith(f"-m-2{suffix}")
+        for p in tmp_path.iterdir():
+            p.unlink()

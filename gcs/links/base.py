@@ -218,6 +218,12 @@ class Link(ABC):
     async def emergency_stop(self, ids: Sequence[str]) -> None:
         """Cut motors now."""
 
+    async def disarm(self, ids: Sequence[str]) -> None:
+        """Disarm vehicles standing on the ground (after an arm that the flight does not use).
+        Default, for a link without its own: ``land`` them, after which an autopilot on the
+        ground disarms by itself."""
+        await self.land(ids, 1.0)
+
     async def __aenter__(self) -> Link:
         return self
 

@@ -357,6 +357,10 @@ class LoopbackLink(Link):
         rows = self._rows(ids)
         await self._command(rows, lambda k: self._world.arm(rows[k]))
 
+    async def disarm(self, ids: Sequence[str]) -> None:
+        rows = self._rows(ids)
+        await self._command(rows, lambda k: self._world.disarm(rows[k]))
+
     async def takeoff(self, ids: Sequence[str], altitude: float, duration: float) -> None:
         rows = self._rows(ids)
         if not (math.isfinite(altitude) and altitude > 0):

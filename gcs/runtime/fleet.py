@@ -10,6 +10,7 @@ per link (``by_link``), one call per link per tick.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.links.base import Link
+from gcs.links.base import Link, LinkError
 from gcs.model.status import AIRBORNE_CODES, STATUSES, status_code
 from gcs.model.types import Telemetry, VehicleStatus
 
@@ -299,6 +300,26 @@ class Fleet:
                 continue
             groups.setdefault(link, []).append(u)
         return groups
+
+    async def arm(self, uavs: Iterable[str]) -> None:
+        """Arm ``uavs``, every link at once. When a link fails, every vehicle is disarmed again
+        (they stand on their pads: nothing flies half a swarm) and the first failure is raised
+        as a LinkError naming the link and its vehicles."""
+        groups = list(self.by_link(uavs).items())
+        results = await asyncio.gather(
+            *(link.arm(group) for link, group in groups), return_exceptions=True
+        )
+        failed = [
+            (link, group, res)
+            for (link, group), res in zip(groups, results, strict=True)
+            if isinstance(res, BaseException)
+        ]
+        if failed:
+            await asyncio.gather(
+                *(link.disarm(group) for link, group in groups), return_exceptions=True
+            )
+            link, group, res = failed[0]
+            raise LinkError(f"{link.uri}: arming {', '.join(group)} failed: {res}") from res
 
     def _owners(self) -> tuple[IntArray, NDArray[np.object_]]:
         """Per row: index of the owning link in ``links`` (-1: none), and the ids as an array;

@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.clock import Clock, Ticker, TickStats
-from gcs.links.base import LinkError
 from gcs.model.status import on_ground
 from gcs.model.types import Event
 from gcs.runtime.changes import SwarmChanges
@@ -222,13 +221,7 @@ class ControlLoop(PhaseHooks, SwarmChanges):
         self._map_rows()
         first = np.asarray(self.plan.members_at(self.plan.phases[0].t0), dtype=bool)
         ids = [u for u, r, m in zip(self.ids, self._rows, first, strict=True) if r >= 0 and m]
-        groups = list(self.fleet.by_link(ids).items())
-        results = await asyncio.gather(
-            *(link.arm(group) for link, group in groups), return_exceptions=True
-        )
-        for (link, group), res in zip(groups, results, strict=True):
-            if isinstance(res, BaseException):
-                raise LinkError(f"{link.uri}: arming {', '.join(group)} failed: {res}") from res
+        await self.fleet.arm(ids)
         self.fleet.drain_changes()
         self.t0 = self.clock.now() if t0 is None else t0
         self.started.set()

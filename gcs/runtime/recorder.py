@@ -92,18 +92,21 @@ def _numbers(arr: FloatArray, template: str) -> str:
     return text
 
 
-def flight_log_path(log_dir: Path, name: str, *, unique: bool = False) -> Path:
-    """Where the flight log of mission ``name`` goes. ``unique=False`` (``gcs fly``):
-    ``<log_dir>/<name>.jsonl``, replaced by the next flight of the same file, a path a script
-    can know in advance; ``unique=True`` (the station, which keeps every flight):
-    ``<log_dir>/<UTC time>-<name>.jsonl``, never reused."""
+def flight_log_path(
+    log_dir: Path, name: str, *, unique: bool = False, suffix: str = ".jsonl"
+) -> Path:
+    """Where the flight log of mission ``name`` goes (``suffix``: ".jsonl", or ".jsonl.gz" for
+    a compressed log). ``unique=False`` (``gcs fly``): ``<log_dir>/<name><suffix>``, replaced
+    by the next flight of the same file, a path a script can know in advance; ``unique=True``
+    (the station, which keeps every flight): ``<log_dir>/<UTC time>-<name><suffix>``, never
+    reused."""
     if not unique:
-        return log_dir / f"{name}.jsonl"
+        return log_dir / f"{name}{suffix}"
     stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
-    path = log_dir / f"{stamp}-{name}.jsonl"
+    path = log_dir / f"{stamp}-{name}{suffix}"
     k = 2
     while path.exists():
-        path = log_dir / f"{stamp}-{name}-{k}.jsonl"
+        path = log_dir / f"{stamp}-{name}-{k}{suffix}"
         k += 1
     return path
 

@@ -91,12 +91,15 @@ class MissionRunner:
         self.rate = rate
         stem = Path(self.spec.source).stem or "mission"
         self.log_path: Path | None = (
-            flight_log_path(log_dir, stem if not keep_logs else self.name, unique=keep_logs)
+            flight_log_path(
+                log_dir,
+                stem if not keep_logs else self.name,
+                unique=keep_logs,
+                suffix=".jsonl.gz" if log_gzip else ".jsonl",
+            )
             if log_dir is not None
             else None
         )
-        if self.log_path is not None and log_gzip:  # <name>.jsonl.gz
-            self.log_path = self.log_path.with_name(self.log_path.name + ".gz")
         if log_every < 1:
             raise ValueError(f"log_every must be a positive number of ticks, got {log_every}")
         self.log_every = int(log_every)

@@ -82,16 +82,21 @@ def uav_doc(snap: Snapshot, k: int) -> dict[str, Any]:
 
 class RoundRobin:
     """Which rows of each sample get a per-UAV message: all of them while n x rate is within
-    the budget, else the next ``budget / rate`` rows (at least one) in turn."""
+    the budget, else the next ``budget / rate`` rows in turn. A fractional share is carried
+    from sample to sample (2.5 a sample: 2, 3, 2, 3, ...), so the rows sent per second are the
+    budget itself, also when it is below one a sample."""
 
     def __init__(self, budget: int, rate: float) -> None:
         self.per_sample = budget / rate  # 0: no per-UAV messages at all
         self._next = 0
+        self._credit = 0.0
 
     def rows(self, n: int) -> list[int]:
         if n <= self.per_sample:
             return list(range(n))
-        count = max(1, int(self.per_sample)) if self.per_sample > 0 else 0
+        self._credit += self.per_sample
+        count = int(self._credit)
+        self._credit -= count
         start = self._next % n
         self._next = start + count
         return [(start + j) % n for j in range(count)]

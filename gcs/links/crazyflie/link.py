@@ -11,9 +11,8 @@ the high-level commander (the firmware ignores it otherwise).
 
 Vehicles on one Crazyradio (or one simulated radio, ``?radio=``) share its packet budget
 (:mod:`gcs.links.crazyflie.radio`): each gets an even share, its setpoints are thinned and its
-log rate capped to it, and connect logs the share and the radio's ceiling.
-
-Threads and units: see the package docstring (``gcs.links.crazyflie``).
+log rate capped to it, and connect logs the share and the radio's ceiling. Threads and units:
+see the package docstring (``gcs.links.crazyflie``).
 """
 
 from __future__ import annotations
@@ -331,6 +330,14 @@ class CrazyflieLink(LinkCounters, Link):
             v = self._vehicles.get(uav)
             if v is not None and v.phase in ("idle", "landed"):
                 v.phase = "armed"
+
+    async def disarm(self, ids: Sequence[str]) -> None:
+        await self._each(
+            ids, "disarm", lambda v: lambda cf: cf.supervisor.send_arming_request(False)
+        )
+        for uav in ids:
+            if (v := self._vehicles.get(uav)) is not None and v.phase == "armed":
+                v.phase = "idle"
 
     async def takeoff(self, ids: Sequence[str], altitude: float, duration: float) -> None:
         if not (math.isfinite(altitude) and altitude > 0):

@@ -54,6 +54,12 @@ FAILSAFES: dict[Flavour, tuple[tuple[str, float, bool], ...]] = {
     ),
     Flavour.ARDUPILOT: (("FS_GCS_ENABLE", 5, True), ("FS_GCS_TIMEOUT", 5.0, False)),
 }
+# without these a vehicle is not armed (require_failsafes): ArduCopter before 4.1 has no
+# FS_GCS_TIMEOUT (its timeout is a fixed 5 s), so only the action is required there
+REQUIRED_FAILSAFES: dict[Flavour, tuple[str, ...]] = {
+    Flavour.PX4: tuple(name for name, _, _ in FAILSAFES[Flavour.PX4]),
+    Flavour.ARDUPILOT: ("FS_GCS_ENABLE",),
+}
 # (speed parameters, acceleration parameter, scale to SI): the vehicles' declared limits
 LIMIT_PARAMS: dict[Flavour, tuple[tuple[str, ...], str, float]] = {
     Flavour.PX4: (("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP"), "MPC_ACC_HOR", 1.0),
@@ -119,7 +125,7 @@ class MavlinkLink(MavlinkWire):
         LinkError, unless ``require_failsafes`` is off."""
         if not self.config.require_failsafes:
             return
-        wanted = [name for name, _, _ in FAILSAFES[v.flavour or Flavour.PX4]]
+        wanted = REQUIRED_FAILSAFES[v.flavour or Flavour.PX4]
         if any(name not in v.failsafes for name in wanted):
             await self._set_failsafes(v)
         missing = [name for name in wanted if name not in v.failsafes]
