@@ -35,6 +35,7 @@ from typing import Any
 from urllib.parse import parse_qsl
 
 from gcs.links.crazyflie.radio import parse_budget
+from gcs.links.flags import parse_flag
 
 OPTIONS = (
     "rate", "mode", "setpoint", "lost", "timeout", "reconnect", "partial", "cache", "budget",
@@ -141,12 +142,10 @@ def normalize_options(raw: dict[str, Any], uri: str = "") -> dict[str, Any]:
                 )
             out[key] = value
         elif key in ("reconnect", "partial"):
-            if str(value).lower() in ("1", "true", "yes", "on"):
-                out[key] = True
-            elif str(value).lower() in ("0", "false", "no", "off"):
-                out[key] = False
-            else:
+            flag = parse_flag(value)
+            if flag is None:
                 raise ValueError(f"option {key} of {uri!r} must be 0 or 1, got {value!r}")
+            out[key] = flag
         elif key == "budget":
             try:
                 out[key] = parse_budget(value)

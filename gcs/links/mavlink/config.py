@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcs.links.flags import parse_flag
 from gcs.links.mavlink.codec import mavlink, parse_signing_key
 from gcs.links.mavlink.command import ACK_TIMEOUT, RETRIES
 from gcs.links.mavlink.frames import GeoOrigin
@@ -177,19 +178,14 @@ class MavlinkConfig:
         if raw.get("sysids") not in (None, ""):
             kw["sysids"] = _ints("sysids", raw["sysids"])
         if "require_failsafes" in raw:
-            kw["require_failsafes"] = _flag("require_failsafes", raw["require_failsafes"])
+            flag = parse_flag(raw["require_failsafes"])
+            if flag is None:
+                raise ValueError(
+                    "MAVLink option require_failsafes must be true or false, "
+                    f"got {raw['require_failsafes']!r}"
+                )
+            kw["require_failsafes"] = flag
         return cls(**kw)
-
-
-def _flag(name: str, value: Any) -> bool:
-    if isinstance(value, bool):
-        return value
-    text = str(value).strip().lower()
-    if text in ("true", "1", "yes"):
-        return True
-    if text in ("false", "0", "no"):
-        return False
-    raise ValueError(f"MAVLink option {name} must be true or false, got {value!r}")
 
 
 def fleet_rates(rates: Mapping[int, float], n: int, budget: float) -> dict[int, float]:
