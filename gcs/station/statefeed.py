@@ -42,16 +42,16 @@ def finite(value: Any) -> float | None:
     return round(v, 4) if math.isfinite(v) else None
 
 
-def rounded(values: Any) -> list[float | None]:
-    return [finite(v) for v in values]
-
-
-def _column(values: np.ndarray) -> list[Any]:
-    """Rows of a float array rounded to 0.1 mm, NaN as None."""
-    out: list[Any] = np.round(values.astype(float), 4).tolist()
-    if not np.isfinite(values).all():
-        out = [rounded(row) if isinstance(row, list) else finite(row) for row in out]
-    return out
+def rounded(values: Any) -> Any:
+    """Floats (any shape) rounded to 0.1 mm as lists, NaN and infinities as None: the one
+    rounding of both topics, so a swarm row and its UAV's message say the same."""
+    arr = np.asarray(np.round(np.asarray(values, dtype=float), 4))
+    finite_ = np.isfinite(arr)
+    if finite_.all():
+        return arr.tolist()
+    out = arr.astype(object)
+    out[~finite_] = None
+    return out.tolist()
 
 
 def swarm_doc(snap: Snapshot) -> dict[str, Any]:
@@ -59,9 +59,9 @@ def swarm_doc(snap: Snapshot) -> dict[str, Any]:
     return {
         "t": round(snap.t, 4),
         "ids": list(snap.ids),
-        "pos": _column(snap.pos),
-        "vel": _column(snap.vel),
-        "battery": _column(snap.battery),
+        "pos": rounded(snap.pos),
+        "vel": rounded(snap.vel),
+        "battery": rounded(snap.battery),
         "status": list(snap.status),
         "active": [bool(a) for a in snap.active],
     }
@@ -74,7 +74,7 @@ def uav_doc(snap: Snapshot, k: int) -> dict[str, Any]:
         "id": snap.ids[k],
         "pos": rounded(snap.pos[k]),
         "vel": rounded(snap.vel[k]),
-        "battery": finite(snap.battery[k]),
+        "battery": rounded(snap.battery[k]),
         "status": snap.status[k],
         "active": bool(snap.active[k]),
     }
