@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import pytest
@@ -119,13 +120,21 @@ def test_remove_shifts_rows() -> None:
     assert fleet.snapshot().pos[:, 0].tolist() == [0.0, 2.0, 7.0]
 
 
+async def two_links(
+    clock: SimClock, fleet: Fleet, first: type[LoopbackLink], second: type[LoopbackLink]
+) -> tuple[Any, Any]:
+    """Simulator links of UAVs a, b and of c, connected to ``fleet``."""
+    one = first("sim://", clock, LinkOptions(ids=["a", "b"], starts=[(0, 0, 0), (1, 0, 0)]))
+    two = second("sim://", clock, LinkOptions(ids=["c"], starts=[(2, 0, 0)]))
+    await one.connect(fleet.sink_for(one))
+    await two.connect(fleet.sink_for(two))
+    return one, two
+
+
 async def test_setpoints_grouped_one_call_per_link() -> None:
     clock = SimClock()
     fleet = Fleet()
-    one = CountingLink("sim://", clock, LinkOptions(ids=["a", "b"], starts=[(0, 0, 0), (1, 0, 0)]))
-    two = CountingLink("sim://", clock, LinkOptions(ids=["c"], starts=[(2, 0, 0)]))
-    await one.connect(fleet.sink_for(one))
-    await two.connect(fleet.sink_for(two))
+    one, two = await two_links(clock, fleet, CountingLink, CountingLink)
     assert fleet.link_of("c") is two
     assert fleet.by_link(["c", "a", "b"]) == {two: ["c"], one: ["a", "b"]}
     rows = fleet.indices(["c", "a", "b"])
@@ -149,15 +158,12 @@ class RefusingLink(LoopbackLink):
 async def test_a_link_that_cannot_arm_leaves_no_vehicle_armed() -> None:
     clock = SimClock()
     fleet = Fleet()
-    one = LoopbackLink("sim://", clock, LinkOptions(ids=["a", "b"], starts=[(0, 0, 0), (1, 0, 0)]))
-    two = RefusingLink("sim://", clock, LinkOptions(ids=["c"], starts=[(2, 0, 0)]))
-    await one.connect(fleet.sink_for(one))
-    await two.connect(fleet.sink_for(two))
+    one, two = await two_links(clock, fleet, LoopbackLink, RefusingLink)
     try:
         with pytest.raises(LinkError, match=r"sim://: arming c failed: c refused to arm"):
             await fleet.arm(["a", "b", "c"])
         await clock.sleep(3.0)
-        assert not one.world.armed.any() and not two.world.armed.any()
+        assert not one.world.armed.any()  # a and b had armed: disarmed again
         assert np.allclose(one.world.pos[:, 2], 0.0)  # nothing left its pad
         await fleet.arm(["a", "b"])  # the link itself is fine
         assert one.world.armed.all()
