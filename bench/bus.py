@@ -117,12 +117,12 @@ async def fly(
     cpu: list[tuple[float, float, float]] = []  # CPU s of this process, broker, subscriber
     sub: subprocess.Popen[str] | None = None
     rows_file = logs.parent / f"sub{n}.json"
+    broker_proc = broker.proc if broker is not None else None
 
     def cpu_now() -> tuple[float, float, float]:
         other = [proc_cpu(p.pid) if p is not None else 0.0 for p in (broker_proc, sub)]
         return time.process_time(), other[0], other[1]
 
-    broker_proc = broker.proc if broker is not None else None
     try:
         if broker is not None:
             assert station.bus is not None
@@ -180,8 +180,9 @@ async def fly(
         "delivered": int(weights.sum()) if inside else 0,  # UAV states
         "messages": len(inside),
         "rate": float(weights.sum()) / span if inside else 0.0,
-        "lat_p50": _weighted_percentile(lat, weights, 50),
-        "lat_p99": _weighted_percentile(lat, weights, 99),
+        # a swarm message counts once per UAV state it carries
+        "lat_p50": float(np.percentile(lat, 50, weights=weights, method="inverted_cdf")),
+        "lat_p99": float(np.percentile(lat, 99, weights=weights, method="inverted_cdf")),
         "dropped": stats.get("states_dropped", 0),
         "cpu": (cpu[-1][0] - cpu[0][0]) / span,
         "broker_cpu": (cpu[-1][1] - cpu[0][1]) / span,
@@ -189,16 +190,6 @@ async def fly(
         **loop_stats,
         **run_report,
     }
-
-
-def _weighted_percentile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
-    """The q-th percentile of UAV states, a message counting once per UAV it carries."""
-    if values.size == 0 or np.isnan(values).all():
-        return float("nan")
-    order = np.argsort(values)
-    cum = np.cumsum(weights[order])
-    k = int(np.searchsorted(cum, q / 100.0 * cum[-1]))
-    return float(values[order][min(k, values.size - 1)])
 
 
 def _jitter(station: Station) -> dict[str, float]:
