@@ -6,6 +6,7 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
+from bench.assignment import pads_instance
 from gcs.model.kinematics import Kinematics
 from gcs.model.mission import SOLVERS
 from gcs.planner.assignment import assign
@@ -354,28 +355,16 @@ def test_fca_sa_when_the_uavs_already_sit_on_the_slots(safety: float) -> None:
         assert r.perm.tolist() == [0, 1, 2, 3] and r.makespan == 0.0 and r.objective == 0.0
 
 
-def _pads_and_grid(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """n UAVs on random cells of a 0.8 m pad grid, slots a turned 0.6 m square grid 1 m up."""
-    side = math.ceil(math.sqrt(1.5 * n))
-    cells = rng.choice(side * side, n, replace=False)
-    pads = 0.8 * np.column_stack([cells % side, cells // side]).astype(float)
-    cols = math.ceil(math.sqrt(n))
-    xy = 0.6 * np.column_stack([np.arange(n) % cols, np.arange(n) // cols]).astype(float)
-    yaw = rng.uniform(0, 2 * np.pi)
-    turn = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
-    xy = (xy - xy.mean(axis=0)) @ turn + pads.mean(axis=0)
-    return np.column_stack([pads, np.zeros(n)]), np.column_stack([xy, np.ones(n)])
-
-
 def test_auto_repair_starts_near_the_exact_plan() -> None:
     rng = np.random.default_rng(4)
-    cases = [_pads_and_grid(30, rng) for _ in range(30)]
-    repaired = at_bound = 0
+    cases = [pads_instance(30, 2 * k, rng) for k in range(30)]  # pads into a square grid
+    at_bound = 0
+    conflicting = []
     for starts, slots in cases:
         lex = assign(starts, slots, "lexicographic", safety=0.3)
         if not lex.conflicts:
             continue
-        repaired += 1
+        conflicting.append((starts, slots))
         r = assign(starts, slots, safety=0.3)
         assert r.solver == "auto/fca-sa"
         assert r.conflicts == 0 == count_transition_conflicts(starts, slots[r.perm], 0.3)
@@ -385,7 +374,9 @@ def test_auto_repair_starts_near_the_exact_plan() -> None:
         assert r.makespan <= paper.makespan + 1e-9  # as good a plan ...
         assert r.iterations < paper.iterations  # ... for less search
         at_bound += r.makespan <= lex.makespan + 1e-9
-    assert repaired >= 3 and at_bound >= 2  # the cases are what they claim to be
+    assert len(conflicting) >= 3 and at_bound >= 2  # the cases are what they claim to be
     # a final temperature above the repair's start keeps the schedule the caller asked for
-    late = assign(*cases[9], safety=0.3, tf=500.0)
-    assert late.conflicts == 0
+    late = assign(*conflicting[0], safety=0.3, tf=500.0)
+    asked = assign(*conflicting[0], safety=0.3, tf=500.0, t0=1000.0)
+    assert late.solver == "auto/fca-sa" and late.iterations == asked.iterations
+    assert late.perm.tolist() == asked.perm.tolist()
